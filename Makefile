@@ -1,0 +1,41 @@
+# The project's only entry points; CI (.ci/run) calls `make test`, the README names `make demo` and `make test`.
+SHELL := /bin/bash
+UV_VERSION := 0.13.8
+UV := uv
+RUN := $(UV) run --locked
+
+.PHONY: setup demo test lint typecheck format unit bench clean
+
+## setup: install uv and every Python dependency from the lock (idempotent)
+setup:
+	@command -v $(UV) >/dev/null 2>&1 || python3 -m pip install --quiet "uv==$(UV_VERSION)"
+	$(UV) sync --locked --quiet
+
+## demo: the main job (today: the pulley-ratio design tool; later server + simulated orthosis + dashboard)
+demo: setup
+	$(RUN) cowalk demo
+
+## test: the whole suite: lint, types, architecture contracts, unit and property tests
+test: setup lint typecheck unit
+
+lint:
+	$(RUN) ruff check .
+	$(RUN) ruff format --check .
+	$(RUN) lint-imports
+
+typecheck:
+	$(RUN) mypy
+
+unit:
+	$(RUN) pytest -q
+
+format: setup
+	$(RUN) ruff format .
+	$(RUN) ruff check --fix .
+
+## bench: speed and memory figures, printed (never asserted in tests)
+bench: setup
+	$(RUN) python -m benchmarks
+
+clean:
+	rm -rf .venv .pytest_cache .mypy_cache .ruff_cache build dist
