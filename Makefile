@@ -1,14 +1,15 @@
 # The project's only entry points; CI (.ci/run) calls `make test`, the README names `make demo` and `make test`.
 SHELL := /bin/bash
 UV_VERSION := 0.13.8
-UV := uv
+# `python3 -m uv` works right after setup pip-installs uv, whatever PATH holds.
+UV := $(shell command -v uv 2>/dev/null || echo "python3 -m uv")
 RUN := $(UV) run --locked
 
 .PHONY: setup demo test lint typecheck format unit bench clean
 
 ## setup: install uv and every Python dependency from the lock (idempotent)
 setup:
-	@command -v $(UV) >/dev/null 2>&1 || python3 -m pip install --quiet "uv==$(UV_VERSION)"
+	@$(UV) --version >/dev/null 2>&1 || python3 -m pip install --quiet "uv==$(UV_VERSION)"
 	$(UV) sync --locked --quiet
 
 ## demo: the main job (today: the pulley-ratio design tool; later server + simulated orthosis + dashboard)

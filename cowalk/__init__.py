@@ -1,3 +1,3 @@
-"""COWALK-Mobile 2 domain package: mechanism maths, gait reference, design tools (pure numpy/scipy, no I/O)."""
+"""COWALK-Mobile 2 domain package: mechanism maths, gait reference, design tools (numpy/scipy, no I/O)."""
 
 __version__ = "0.1.0"

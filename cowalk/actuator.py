@@ -11,12 +11,12 @@ from cowalk.errors import ParameterError
 
 DRIVE_RATIO = 102.0
 """Motor turns per pulley turn: harmonic drive CSD-17-50 (51:1) times a 2:1 belt."""
-KNEE_TORQUE_MAX_NM = 78.12
-"""The device's largest knee torque (paper Table 1) = (γa + γb) · τ_lim."""
+PULLEY_TORQUE_LIMIT_NM = 31.25
+"""τ_lim of one driving pulley in N·m; the paper's 78.12 N·m knee maximum is (1.86 + 0.64) · 31.25."""
+KNEE_TORQUE_MAX_NM = (GAMMA_A_BUILT + GAMMA_B_BUILT) * PULLEY_TORQUE_LIMIT_NM
+"""The built device's largest knee torque, τ_a = −τ_b = τ_lim: 78.125 N·m (paper Table 1: 78.12)."""
 HIP_TORQUE_MAX_NM = 62.0
-"""The device's largest hip torque (paper Table 1)."""
-PULLEY_TORQUE_LIMIT_NM = KNEE_TORQUE_MAX_NM / (GAMMA_A_BUILT + GAMMA_B_BUILT)
-"""τ_lim of one driving pulley, 31.25 N·m."""
+"""The device's largest hip torque as the paper's Table 1 states it (2·τ_lim = 62.5 N·m by Eq. 5)."""
 PULLEY_SPEED_LIMIT_RAD_S = 15.0
 """q̇_lim of one driving pulley. Not in the paper; the optimum of Eq. 7 needs q̇_lim ≳ 14 rad/s."""
 

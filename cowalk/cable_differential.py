@@ -1,4 +1,4 @@
-"""Cable-differential mechanism: joint <-> pulley maps for angle, velocity and torque (paper Eq. 1-5, 18, 21-25).
+"""Cable-differential mechanism: joint <-> pulley maps for angle, velocity, torque (paper Eq. 1-5, 18, 21-25).
 
 Conventions (paper §II.B): flexion positive; pulley angles ``q_a``, ``q_b`` are measured relative to the
 torso; ``gamma_a`` = r_A / r_C and ``gamma_b`` = r_B / r_C. Pulley A turns with pulley C (single-sided
@@ -71,9 +71,7 @@ class PulleyRatios:
         return self.gamma_a + self.gamma_b
 
 
-def pulley_from_joint(
-    hip: ArrayLike, knee: ArrayLike, ratios: PulleyRatios
-) -> tuple[FloatArray, FloatArray]:
+def pulley_from_joint(hip: ArrayLike, knee: ArrayLike, ratios: PulleyRatios) -> tuple[FloatArray, FloatArray]:
     """Pulley angles (or velocities, accelerations) from joint ones, Eq. 18/22.
 
     Args:

@@ -1,0 +1,1 @@
+"""Speed and memory figures, printed side by side (``make bench``); never asserted in tests."""

@@ -1,0 +1,28 @@
+"""Run every benchmark on one core and print the figures side by side."""
+
+from __future__ import annotations
+
+import os
+
+# One core: pin BLAS and numba threads before numpy loads.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+from benchmarks import bench_pulley_ratio  # noqa: E402
+
+BENCHMARKS = (bench_pulley_ratio,)
+
+
+def main() -> None:
+    """Run them all."""
+    try:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    except (AttributeError, OSError):
+        pass
+    print(f"{'benchmark':<44} {'figure':>18}   {'aim':<18} {'ratio':>7}")
+    for bench in BENCHMARKS:
+        bench.run()
+
+
+if __name__ == "__main__":
+    main()
