@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from cowalk import __version__
 from cowalk.errors import CowalkError
-from cowalk_cli import demo, design
+from cowalk_cli import demo, design, sim
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     design.register(subparsers)
+    sim.register(subparsers)
     demo.register(subparsers)
     return parser
 

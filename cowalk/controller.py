@@ -1,0 +1,190 @@
+"""The model-based pulley controller of the DSP at 1 kHz (paper Eq. 13-20), with assistance blending.
+
+``τ_p = Ξ + Λ (q̈_p^d − σ_d ė − σ_p e)`` with ``e = q_p − q_p^d`` (Eq. 19), Λ the Schur complement of
+M_jj in M (Eq. 15) and Ξ the pulley bias seen through the joints (Eq. 16), both from the controller's own
+model: the device alone (paper Table 2), since the DSP does not know the wearer. Torques saturate at τ_lim.
+
+**Assistance** α ∈ [0, 1] per leg blends the desired joint motion between the reference and the joint
+motion the encoders measure: ``q_j^d = α·q_ref + (1 − α)·q_j``, ``q̇_j^d = α·q̇_ref + (1 − α)·q̇_j``,
+``q̈_j^d = α·q̈_ref``. At α = 1 this is the paper's controller. At α = 0 the desired pulley angles are the
+ones the joints imply (Eq. 18), so the loop holds the belts unstretched and Ξ cancels the device's own
+gravity, inertia coupling and friction: the device follows the wearer (transparent). α and the torque
+both move at bounded rates (``AssistanceRamp``), so no change of setting is a step in torque.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from cowalk.actuator import PULLEY_TORQUE_LIMIT_NM
+from cowalk.dynamics import _generated as gen
+from cowalk.dynamics import kernels
+from cowalk.dynamics._jit import njit
+from cowalk.errors import ParameterError
+
+FloatArray = npt.NDArray[np.float64]
+
+CONTROL_RATE_HZ = 1000.0
+"""The DSP's control rate (paper §III.C)."""
+CONTROL_PERIOD_S = 1.0 / CONTROL_RATE_HZ
+N_JOINT = 5
+N_PULLEY = 4
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """σ_p, σ_d of Eq. 19, the same for the four pulleys.
+
+    Defaults put both poles of each pulley's error dynamics at −100 rad/s (critically damped, 16 Hz):
+    a tenth of the 1 kHz rate, above the belt modes (9-13 Hz), and stiff enough that the mismatch
+    between the controller's device-only model and the worn device costs little tracking.
+
+    Attributes:
+        sigma_p: position gain in 1/s².
+        sigma_d: velocity gain in 1/s.
+    """
+
+    sigma_p: float = 10000.0
+    sigma_d: float = 200.0
+
+    def __post_init__(self) -> None:
+        for name in ("sigma_p", "sigma_d"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0.0:
+                raise ParameterError(f"{name} must be finite and > 0 for Eq. 20 to be Hurwitz, got {value!r}")
+
+    def error_dynamics_matrix(self) -> FloatArray:
+        """The 8×8 system matrix of Eq. 20, ``[[0, I], [−σ_p I, −σ_d I]]``."""
+        eye = np.eye(N_PULLEY)
+        return np.block([[np.zeros((N_PULLEY, N_PULLEY)), eye], [-self.sigma_p * eye, -self.sigma_d * eye]])
+
+
+@dataclass(frozen=True)
+class AssistanceRamp:
+    """Rates at which settings and torques may change.
+
+    Attributes:
+        assistance_rate_per_s: largest change of the assistance fraction per second (0.2 = 20 %/s).
+        torque_rate_limit_nm_s: largest change of any pulley torque per second, in N·m/s.
+        torque_limit_nm: τ_lim, the saturation of Eq. 19's output, in N·m.
+    """
+
+    assistance_rate_per_s: float = 0.2
+    torque_rate_limit_nm_s: float = 2000.0
+    torque_limit_nm: float = PULLEY_TORQUE_LIMIT_NM
+
+    def __post_init__(self) -> None:
+        for name in ("assistance_rate_per_s", "torque_rate_limit_nm_s", "torque_limit_nm"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0.0:
+                raise ParameterError(f"{name} must be finite and > 0, got {value!r}")
+
+
+@njit
+def ramp_toward(current: float, target: float, max_step: float) -> float:
+    """Move ``current`` toward ``target`` by at most ``max_step`` (≥ 0)."""
+    if target > current + max_step:
+        return current + max_step
+    if target < current - max_step:
+        return current - max_step
+    return target
+
+
+@njit
+def fill_lambda_xi(
+    q: FloatArray,
+    qd: FloatArray,
+    p: FloatArray,
+    mass_work: FloatArray,
+    bias_work: FloatArray,
+    lam_out: FloatArray,
+    xi_out: FloatArray,
+) -> None:
+    """Λ (Eq. 15, 4×4) and Ξ (Eq. 16, 4) of the model ``p`` at the state (q, q̇).
+
+    ``mass_work`` (9×9) and ``bias_work`` (9) are scratch. The bias is ``C q̇ + G + S + F``.
+    """
+    gen.fill_mass_matrix_and_bias(q, qd, p, mass_work, bias_work)
+    kernels.add_belt_torques(q, p, bias_work)
+    kernels.add_friction_torques(qd, p, bias_work)
+    m_jj = mass_work[:N_JOINT, :N_JOINT]
+    rhs = np.empty((N_JOINT, N_PULLEY + 1))
+    rhs[:, :N_PULLEY] = mass_work[:N_JOINT, N_JOINT:]
+    rhs[:, N_PULLEY] = bias_work[:N_JOINT]
+    solved = np.linalg.solve(m_jj, rhs)  # M_jj⁻¹ [M_jp | h_j]
+    for i in range(N_PULLEY):
+        for j in range(N_PULLEY):
+            value = mass_work[N_JOINT + i, N_JOINT + j]
+            for k in range(N_JOINT):
+                value -= mass_work[N_JOINT + i, k] * solved[k, j]
+            lam_out[i, j] = value
+        value = bias_work[N_JOINT + i]
+        for k in range(N_JOINT):
+            value -= mass_work[N_JOINT + i, k] * solved[k, N_PULLEY]
+        xi_out[i] = value
+
+
+@njit
+def pulley_torque_command(
+    q: FloatArray,
+    qd: FloatArray,
+    p_model: FloatArray,
+    joint_des: FloatArray,
+    joint_vel_des: FloatArray,
+    joint_acc_des: FloatArray,
+    sigma_p: float,
+    sigma_d: float,
+    torque_limit_nm: float,
+    out: FloatArray,
+) -> None:
+    """Eq. 18-19: pulley torques for desired hip/knee motion, saturated at ±τ_lim.
+
+    Args:
+        q: measured coordinates (9,) in the controller's stance labelling, rad.
+        qd: measured velocities (9,), rad/s.
+        p_model: the controller's model parameters (flat array).
+        joint_des: desired ``[q_h^st, q_k^st, q_h^sw, q_k^sw]`` in rad (assistance already blended).
+        joint_vel_des: their rates in rad/s.
+        joint_acc_des: their accelerations in rad/s².
+        sigma_p: position gain in 1/s².
+        sigma_d: velocity gain in 1/s.
+        torque_limit_nm: τ_lim in N·m.
+        out: (4,) pulley torques ``[τ_a^st, τ_b^st, τ_a^sw, τ_b^sw]`` in N·m.
+    """
+    gamma_a = p_model[kernels.P_GAMMA_A]
+    gamma_b = p_model[kernels.P_GAMMA_B]
+    mass_work = np.empty((9, 9))
+    bias_work = np.empty(9)
+    lam = np.empty((N_PULLEY, N_PULLEY))
+    xi = np.empty(N_PULLEY)
+    fill_lambda_xi(q, qd, p_model, mass_work, bias_work, lam, xi)
+    command = np.empty(N_PULLEY)
+    for leg in range(2):
+        hip, knee = 2 * leg, 2 * leg + 1
+        # Eq. 18 for angle, rate and acceleration.
+        des = (
+            joint_des[hip] - gamma_a * joint_des[knee],
+            joint_des[hip] + gamma_b * joint_des[knee],
+        )
+        vel = (
+            joint_vel_des[hip] - gamma_a * joint_vel_des[knee],
+            joint_vel_des[hip] + gamma_b * joint_vel_des[knee],
+        )
+        acc = (
+            joint_acc_des[hip] - gamma_a * joint_acc_des[knee],
+            joint_acc_des[hip] + gamma_b * joint_acc_des[knee],
+        )
+        for side in range(2):
+            i = 2 * leg + side
+            error = q[N_JOINT + i] - des[side]
+            error_rate = qd[N_JOINT + i] - vel[side]
+            command[i] = acc[side] - sigma_d * error_rate - sigma_p * error
+    for i in range(N_PULLEY):
+        value = xi[i]
+        for j in range(N_PULLEY):
+            value += lam[i, j] * command[j]
+        out[i] = min(max(value, -torque_limit_nm), torque_limit_nm)

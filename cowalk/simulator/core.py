@@ -1,0 +1,498 @@
+"""The 1 kHz tick of the simulated orthosis, compiled with numba.
+
+One tick: sensors read the plant, the DSP detects stance from foot pressure, evaluates the reference,
+ramps the settings and computes pulley torques (``cowalk.controller``); the wearer adds joint torques
+and holds the trunk; the plant advances 1 ms (``cowalk.dynamics.integrator``). ``run_ticks`` loops
+ticks and returns early when the swing foot lands, so that the caller applies the impact map and draws
+the next stride's variability in Python (a few times a second, not per tick).
+
+State lives in flat float arrays indexed by the constants below, so the loop keeps no Python objects.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from cowalk.controller import pulley_torque_command, ramp_toward
+from cowalk.dynamics import _generated as gen
+from cowalk.dynamics import kernels
+from cowalk.dynamics._jit import njit
+from cowalk.dynamics.integrator import step
+from cowalk.simulator import telemetry as tm
+
+FloatArray = npt.NDArray[np.float64]
+
+# --- DSP / simulator state vector -------------------------------------------------------------
+S_TIME = 0
+S_PHASE = 1  # right-leg reference phase, cycles (keeps counting)
+S_PERIOD = 2  # applied gait period, s
+S_PENDING_PERIOD = 3  # period to apply at the next heel strike, s; <= 0 when none
+S_ALPHA = 4  # applied assistance, right then left (2)
+S_TARGET_ALPHA = 6  # requested assistance (2)
+S_AMPLITUDE = 8  # applied reference amplitude scale
+S_TARGET_AMPLITUDE = 9  # requested amplitude (0 when stopping)
+S_TAU_PREV = 10  # last pulley torques, physical [R_a, R_b, L_a, L_b] (4)
+S_DSP_STANCE = 14  # the leg the DSP treats as stance (0 right, 1 left)
+S_STANCE_FLAG = 15  # DSP stance flag per foot (2)
+S_CONTACT_START = 17  # time the foot touched down, s; < 0 airborne (2)
+S_UNLOAD_START = 19  # time the other foot touched down while this one is still loaded, s; < 0 none (2)
+S_PLANT_STANCE = 21  # the leg the plant stands on
+S_LAST_SWAP = 22  # time of the plant's last heel strike, s
+S_NOISE = 23  # wearer torque noise state, [R_hip, R_knee, L_hip, L_knee] (4)
+S_STRIDE_FACTOR = 27  # wearer's amplitude factor of the current stride (2)
+S_SATURATED_TICKS = 29  # consecutive ticks with a saturated pulley torque
+S_FALLEN = 30  # 1 once the wearer has fallen: torques off, the plant lies still
+STATE_SIZE = 31
+
+# --- constants ------------------------------------------------------------------------------------
+C_DT = 0
+C_SIGMA_P = 1
+C_SIGMA_D = 2
+C_TAU_LIM = 3
+C_TORQUE_RATE = 4
+C_ALPHA_RATE = 5
+C_AMPLITUDE_RATE = 6
+C_WEIGHT_N = 7
+C_DOUBLE_SUPPORT = 8  # fraction of the period
+C_STANCE_FRACTION = 9
+C_PRESSURE_THRESHOLD = 10
+C_PRESSURE_NOISE = 11
+C_TRUNK_KP = 12  # trunk posture gains, 1/s² and 1/s
+C_TRUNK_KD = 13
+C_SHARE = 14  # wearer torque share, right then left (2)
+C_GAIT_KP = 16  # wearer gait feedback gains, 1/s² and 1/s
+C_GAIT_KD = 17
+C_STANCE_SUPPORT = 18  # share of the stance-side torque a passive wearer still produces
+C_NOISE_TAU = 19  # correlation time of the wearer torque noise, s
+C_NOISE_SD = 20  # its standard deviation, N·m
+C_MIN_SWING = 21  # least swing time before a landing counts, fraction of the period
+C_MIN_STEP_M = 22  # least forward reach of the swing ankle for a landing, m
+C_FALL_TORSO_RAD = 23  # a torso tilted further than this has fallen, rad
+C_FALL_HIP_HEIGHT_M = 24  # a hip lower than this above the stance ankle has fallen, m
+CONST_SIZE = 25
+
+# --- reference tables -------------------------------------------------------------------------------
+# ref: rows [hip_mean, knee_mean, hip_cos..., hip_sin..., knee_cos..., knee_sin...] packed by pack_reference.
+
+STANCE_RELEASE_FRACTION = 0.5
+"""A foot in stance leaves it when both FSRs read below this share of the threshold (hysteresis)."""
+
+TICK_DONE = 0
+TICK_LANDED = 1
+TICK_FALLEN = 2
+
+
+@njit
+def fourier(coeffs: FloatArray, n: int, offset: int, mean: float, phase: float) -> tuple[float, float, float]:
+    """Value and first two phase derivatives of a Fourier series stored at ``coeffs[offset:]``."""
+    value = mean
+    d1 = 0.0
+    d2 = 0.0
+    for k in range(1, n + 1):
+        w = 2.0 * math.pi * k
+        c = math.cos(w * phase)
+        s = math.sin(w * phase)
+        a = coeffs[offset + k - 1]
+        b = coeffs[offset + n + k - 1]
+        value += a * c + b * s
+        d1 += w * (-a * s + b * c)
+        d2 += -w * w * (a * c + b * s)
+    return value, d1, d2
+
+
+@njit
+def reference(ref: FloatArray, phase: float, period: float, amplitude: float) -> FloatArray:
+    """[hip, knee] angle, rate, acceleration of the reference (6,) at a phase (rad, rad/s, rad/s²)."""
+    n = int(ref[0])
+    out = np.empty(6)
+    h, h1, h2 = fourier(ref, n, 3, ref[1], phase)
+    k, k1, k2 = fourier(ref, n, 3 + 2 * n, ref[2], phase)
+    out[0] = amplitude * h
+    out[1] = amplitude * k
+    out[2] = amplitude * h1 / period
+    out[3] = amplitude * k1 / period
+    out[4] = amplitude * h2 / period**2
+    out[5] = amplitude * k2 / period**2
+    return out
+
+
+@njit
+def leg_indices(leg: int, stance_leg: int) -> tuple[int, int, int, int]:
+    """Model coordinates (hip, knee, pulley a, pulley b) of a physical leg for a stance labelling."""
+    if leg == stance_leg:
+        return 1, 2, 5, 6
+    return 3, 4, 7, 8
+
+
+@njit
+def _foot_pressure(
+    s: FloatArray, c: FloatArray, foot: int, t: float, white: FloatArray
+) -> tuple[float, float]:
+    """Talus and metatarsal FSR forces (N) of one foot from its contact timing.
+
+    The load moves from the trailing to the leading foot linearly over the double-support time and,
+    within a stance, from heel to forefoot as the centre of pressure rolls forward.
+    """
+    start = s[S_CONTACT_START + foot]
+    if start < 0.0:
+        return max(0.0, c[C_PRESSURE_NOISE] * white[0]), max(0.0, c[C_PRESSURE_NOISE] * white[1])
+    period = s[S_PERIOD]
+    double_support = c[C_DOUBLE_SUPPORT] * period
+    load = min(1.0, (t - start) / double_support)
+    unload = s[S_UNLOAD_START + foot]
+    if unload >= 0.0:
+        load = min(load, max(0.0, 1.0 - (t - unload) / double_support))
+    progress = min(1.0, (t - start) / (c[C_STANCE_FRACTION] * period))
+    heel_share = min(1.0, max(0.0, (0.65 - progress) / 0.45))
+    force = load * c[C_WEIGHT_N]
+    heel = max(0.0, force * heel_share + c[C_PRESSURE_NOISE] * white[0])
+    meta = max(0.0, force * (1.0 - heel_share) + c[C_PRESSURE_NOISE] * white[1])
+    return heel, meta
+
+
+@njit
+def _stance_detection(
+    s: FloatArray, c: FloatArray, pressures: FloatArray, t: float, events: FloatArray
+) -> int:
+    """Stance per foot when either FSR passes the threshold (paper §III.C); heel strikes are rising edges.
+
+    A foot leaves stance only when both FSRs fall below ``STANCE_RELEASE_FRACTION`` of the threshold
+    (hysteresis), so sensor noise on an unloading forefoot does not chatter into false heel strikes.
+    Returns the number of heel strikes written to ``events`` (rows: time, leg).
+    """
+    count = 0
+    threshold = c[C_PRESSURE_THRESHOLD]
+    for foot in range(2):
+        heel, meta = pressures[2 * foot], pressures[2 * foot + 1]
+        was = s[S_STANCE_FLAG + foot] > 0.5
+        if was:
+            loaded = heel > STANCE_RELEASE_FRACTION * threshold or meta > STANCE_RELEASE_FRACTION * threshold
+        else:
+            loaded = heel > threshold or meta > threshold
+        if loaded and not was:
+            s[S_DSP_STANCE] = foot
+            if s[S_PENDING_PERIOD] > 0.0:  # a new period takes effect at a heel strike
+                s[S_PERIOD] = s[S_PENDING_PERIOD]
+                s[S_PENDING_PERIOD] = 0.0
+            events[count, 0] = t
+            events[count, 1] = foot
+            count += 1
+        s[S_STANCE_FLAG + foot] = 1.0 if loaded else 0.0
+        # Toe-off: the trailing foot's load has gone.
+        unload = s[S_UNLOAD_START + foot]
+        if unload >= 0.0 and t - unload >= c[C_DOUBLE_SUPPORT] * s[S_PERIOD]:
+            s[S_CONTACT_START + foot] = -1.0
+            s[S_UNLOAD_START + foot] = -1.0
+    return count
+
+
+@njit
+def _measure(state: FloatArray, plant_stance: int, meas: FloatArray, meas_rate: FloatArray) -> None:
+    """Encoder readings per physical leg: ``[hip, knee, pulley a, pulley b]`` angles and rates."""
+    for leg in range(2):
+        ih, ik, ia, ib = leg_indices(leg, plant_stance)
+        meas[leg, 0], meas[leg, 1], meas[leg, 2], meas[leg, 3] = state[ih], state[ik], state[ia], state[ib]
+        meas_rate[leg, 0], meas_rate[leg, 1] = state[9 + ih], state[9 + ik]
+        meas_rate[leg, 2], meas_rate[leg, 3] = state[9 + ia], state[9 + ib]
+
+
+@njit
+def _dsp_torques(
+    state: FloatArray,
+    s: FloatArray,
+    c: FloatArray,
+    p_model: FloatArray,
+    ref: FloatArray,
+    meas: FloatArray,
+    meas_rate: FloatArray,
+    refs: FloatArray,
+    tau_pulley: FloatArray,
+) -> None:
+    """The DSP: ramp settings, evaluate the reference (``refs``), Eq. 18-19 in its own stance labelling.
+
+    Writes the rate-limited physical pulley torques ``[R_a, R_b, L_a, L_b]`` into ``tau_pulley``.
+    """
+    dt = c[C_DT]
+    s[S_AMPLITUDE] = ramp_toward(s[S_AMPLITUDE], s[S_TARGET_AMPLITUDE], c[C_AMPLITUDE_RATE] * dt)
+    period = s[S_PERIOD]
+    dsp_stance = int(s[S_DSP_STANCE])
+    q_dsp = np.empty(9)
+    qd_dsp = np.empty(9)
+    q_dsp[0] = state[0]
+    qd_dsp[0] = state[9]
+    joint_des = np.empty(4)
+    joint_vel = np.empty(4)
+    joint_acc = np.empty(4)
+    for leg in range(2):
+        s[S_ALPHA + leg] = ramp_toward(s[S_ALPHA + leg], s[S_TARGET_ALPHA + leg], c[C_ALPHA_RATE] * dt)
+        alpha = s[S_ALPHA + leg]
+        refs[leg] = reference(ref, s[S_PHASE] + 0.5 * leg, period, s[S_AMPLITUDE])
+        ih, ik, ia, ib = leg_indices(leg, dsp_stance)
+        q_dsp[ih], q_dsp[ik], q_dsp[ia], q_dsp[ib] = meas[leg, 0], meas[leg, 1], meas[leg, 2], meas[leg, 3]
+        qd_dsp[ih], qd_dsp[ik] = meas_rate[leg, 0], meas_rate[leg, 1]
+        qd_dsp[ia], qd_dsp[ib] = meas_rate[leg, 2], meas_rate[leg, 3]
+        slot = 0 if leg == dsp_stance else 2
+        for j in range(2):
+            joint_des[slot + j] = alpha * refs[leg, j] + (1.0 - alpha) * meas[leg, j]
+            joint_vel[slot + j] = alpha * refs[leg, 2 + j] + (1.0 - alpha) * meas_rate[leg, j]
+            joint_acc[slot + j] = alpha * refs[leg, 4 + j]
+    tau_dsp = np.empty(4)
+    pulley_torque_command(
+        q_dsp,
+        qd_dsp,
+        p_model,
+        joint_des,
+        joint_vel,
+        joint_acc,
+        c[C_SIGMA_P],
+        c[C_SIGMA_D],
+        c[C_TAU_LIM],
+        tau_dsp,
+    )
+    max_step = c[C_TORQUE_RATE] * dt
+    saturated = False
+    for leg in range(2):
+        slot = 0 if leg == dsp_stance else 2
+        for side in range(2):
+            i = 2 * leg + side
+            tau_pulley[i] = ramp_toward(s[S_TAU_PREV + i], tau_dsp[slot + side], max_step)
+            s[S_TAU_PREV + i] = tau_pulley[i]
+            saturated = saturated or abs(tau_dsp[slot + side]) >= c[C_TAU_LIM]
+    s[S_SATURATED_TICKS] = s[S_SATURATED_TICKS] + 1.0 if saturated else 0.0
+
+
+@njit
+def _wearer_torques(
+    state: FloatArray,
+    s: FloatArray,
+    c: FloatArray,
+    p_plant: FloatArray,
+    ref: FloatArray,
+    white: FloatArray,
+    tau: FloatArray,
+    wearer: FloatArray,
+) -> None:
+    """The wearer's generalised forces (added to ``tau``) and physical hip/knee torques (``wearer``).
+
+    The torque a leg *needs* is inverse dynamics of the plant toward the wearer's intended motion (the
+    device's reference with this stride's amplitude factor, plus feedback): ``Q = M q̈* + C q̇ + G``
+    without the belts. The trunk row is always produced in full (the stance foot and ankle hold the
+    body up); the stance leg produces ``support + (1 − support)·share`` of its rows, the swing leg
+    ``share`` of its rows. Correlated noise acts on every joint.
+    """
+    plant_stance = int(s[S_PLANT_STANCE])
+    q = state[:9]
+    qd = state[9:]
+    gamma_a = p_plant[kernels.P_GAMMA_A]
+    gamma_b = p_plant[kernels.P_GAMMA_B]
+    mass = np.empty((9, 9))
+    bias = np.empty(9)
+    gen.fill_mass_matrix_and_bias(q, qd, p_plant, mass, bias)
+    qdd = np.zeros(9)
+    qdd[0] = -c[C_TRUNK_KP] * q[0] - c[C_TRUNK_KD] * qd[0]
+    for leg in range(2):
+        intent = reference(
+            ref, s[S_PHASE] + 0.5 * leg, s[S_PERIOD], s[S_AMPLITUDE] * s[S_STRIDE_FACTOR + leg]
+        )
+        ih, ik, ia, ib = leg_indices(leg, plant_stance)
+        qdd[ih] = intent[4] + c[C_GAIT_KP] * (intent[0] - q[ih]) + c[C_GAIT_KD] * (intent[2] - qd[ih])
+        qdd[ik] = intent[5] + c[C_GAIT_KP] * (intent[1] - q[ik]) + c[C_GAIT_KD] * (intent[3] - qd[ik])
+        qdd[ia] = qdd[ih] - gamma_a * qdd[ik]  # pulleys follow through rigid belts (Eq. 18)
+        qdd[ib] = qdd[ih] + gamma_b * qdd[ik]
+    needed = bias.copy()
+    for i in range(5):
+        for j in range(9):
+            needed[i] += mass[i, j] * qdd[j]
+    tau[0] += needed[0]
+    dt = c[C_DT]
+    decay = math.exp(-dt / c[C_NOISE_TAU])
+    drive = c[C_NOISE_SD] * math.sqrt(1.0 - decay * decay)
+    for leg in range(2):
+        ih, ik, _, _ = leg_indices(leg, plant_stance)
+        share = c[C_SHARE + leg]
+        if leg == plant_stance:
+            share = c[C_STANCE_SUPPORT] + (1.0 - c[C_STANCE_SUPPORT]) * share
+        for j in range(2):
+            noise_i = S_NOISE + 2 * leg + j
+            s[noise_i] = decay * s[noise_i] + drive * white[2 * leg + j]
+        hip = share * needed[ih] + s[S_NOISE + 2 * leg]
+        knee = share * needed[ik] + s[S_NOISE + 2 * leg + 1]
+        tau[ih] += hip
+        tau[ik] += knee
+        # Physical joint torques: the ankle torque that makes the trunk row also loads hip and knee rows
+        # (θ_shank = q_u + q_h − q_k), which the stance hip and knee take back.
+        if leg == plant_stance:
+            hip -= needed[0]
+            knee += needed[0]
+        wearer[leg, 0] = hip
+        wearer[leg, 1] = knee
+
+
+@njit
+def _write_row(
+    row: FloatArray,
+    state: FloatArray,
+    s: FloatArray,
+    p_plant: FloatArray,
+    meas: FloatArray,
+    meas_rate: FloatArray,
+    refs: FloatArray,
+    tau_pulley: FloatArray,
+    pressures: FloatArray,
+    wearer: FloatArray,
+) -> None:
+    """One telemetry row (``telemetry.COLUMNS``)."""
+    gamma_a = p_plant[kernels.P_GAMMA_A]
+    gamma_b = p_plant[kernels.P_GAMMA_B]
+    k_a = p_plant[kernels.P_BELT_A]
+    k_b = p_plant[kernels.P_BELT_B]
+    row[0] = s[S_TIME]
+    row[1] = s[S_PHASE] - math.floor(s[S_PHASE])
+    row[2] = s[S_PERIOD]
+    row[3] = s[S_AMPLITUDE]
+    row[4] = state[0]
+    row[5] = state[9]
+    for leg in range(2):
+        base = tm.N_GLOBAL + leg * tm.N_LEG
+        hip, knee, pa, pb = meas[leg, 0], meas[leg, 1], meas[leg, 2], meas[leg, 3]
+        stretch_a = pa - (hip - gamma_a * knee)
+        stretch_b = pb - (hip + gamma_b * knee)
+        row[base + 0] = hip
+        row[base + 1] = knee
+        row[base + 2] = meas_rate[leg, 0]
+        row[base + 3] = meas_rate[leg, 1]
+        row[base + 4] = refs[leg, 0]
+        row[base + 5] = refs[leg, 1]
+        row[base + 6] = k_a * stretch_a + k_b * stretch_b  # Eq. 5 with belt torques k·stretch
+        row[base + 7] = -gamma_a * k_a * stretch_a + gamma_b * k_b * stretch_b
+        row[base + 8] = pa
+        row[base + 9] = pb
+        row[base + 10] = meas_rate[leg, 2]
+        row[base + 11] = meas_rate[leg, 3]
+        row[base + 12] = tau_pulley[2 * leg]
+        row[base + 13] = tau_pulley[2 * leg + 1]
+        row[base + 14] = pressures[2 * leg]
+        row[base + 15] = pressures[2 * leg + 1]
+        row[base + 16] = s[S_STANCE_FLAG + leg]
+        row[base + 17] = s[S_ALPHA + leg]
+        row[base + 18] = wearer[leg, 0]
+        row[base + 19] = wearer[leg, 1]
+
+
+@njit
+def tick(
+    state: FloatArray,
+    s: FloatArray,
+    c: FloatArray,
+    p_plant: FloatArray,
+    p_model: FloatArray,
+    ref: FloatArray,
+    white: FloatArray,
+    row: FloatArray,
+    events: FloatArray,
+) -> tuple[FloatArray, int]:
+    """One 1 ms tick; returns the new plant state and the number of DSP heel strikes it saw.
+
+    Args:
+        state: plant ``[q, q̇]`` (18,) in the plant's stance labelling.
+        s: simulator state (``STATE_SIZE``), updated in place.
+        c: constants (``CONST_SIZE``).
+        p_plant: parameters of the plant (device + wearer).
+        p_model: parameters of the controller's model (device only).
+        ref: packed Fourier reference (``pack_reference``).
+        white: 8 standard normal numbers for this tick (4 wearer noise, 4 pressure noise).
+        row: telemetry output row (``telemetry.COLUMNS``), written in place.
+        events: (≥ 2, 2) heel-strike output rows (time s, leg).
+    """
+    t = s[S_TIME]
+    meas = np.empty((2, 4))
+    meas_rate = np.empty((2, 4))
+    _measure(state, int(s[S_PLANT_STANCE]), meas, meas_rate)
+    pressures = np.empty(4)
+    for foot in range(2):
+        pressures[2 * foot], pressures[2 * foot + 1] = _foot_pressure(
+            s, c, foot, t, white[4 + 2 * foot : 6 + 2 * foot]
+        )
+    n_events = _stance_detection(s, c, pressures, t, events)
+
+    refs = np.empty((2, 6))
+    tau_pulley = np.empty(4)
+    _dsp_torques(state, s, c, p_model, ref, meas, meas_rate, refs, tau_pulley)
+    tau = np.zeros(9)
+    wearer = np.zeros((2, 2))
+    if s[S_FALLEN] > 0.5:
+        # Down: the drives are off and the body lies still.
+        tau_pulley[:] = 0.0
+        s[S_TAU_PREV : S_TAU_PREV + 4] = 0.0
+        new_state = state.copy()
+        new_state[9:] = 0.0
+    else:
+        _wearer_torques(state, s, c, p_plant, ref, white, tau, wearer)
+        for leg in range(2):
+            _, _, ia, ib = leg_indices(leg, int(s[S_PLANT_STANCE]))
+            tau[ia] += tau_pulley[2 * leg]
+            tau[ib] += tau_pulley[2 * leg + 1]
+        new_state = step(state, tau, c[C_DT], p_plant)
+    _write_row(row, state, s, p_plant, meas, meas_rate, refs, tau_pulley, pressures, wearer)
+    s[S_TIME] = t + c[C_DT]
+    s[S_PHASE] += c[C_DT] / s[S_PERIOD]
+    return new_state, n_events
+
+
+@njit
+def has_fallen(state: FloatArray, c: FloatArray, p_plant: FloatArray) -> bool:
+    """Whether the body is past recovery: torso tilted too far or the hip too low."""
+    if abs(state[0]) > c[C_FALL_TORSO_RAD]:
+        return True
+    return bool(gen.point_positions(state[:9], p_plant)[0, 1] < c[C_FALL_HIP_HEIGHT_M])
+
+
+@njit
+def swing_foot_landed(state: FloatArray, s: FloatArray, c: FloatArray, p_plant: FloatArray) -> bool:
+    """Whether the swing ankle has reached the ground, descending, ahead, after a real swing."""
+    q = state[:9]
+    points = gen.point_positions(q, p_plant)
+    if points[3, 1] > 0.0 or points[3, 0] < c[C_MIN_STEP_M]:
+        return False
+    if s[S_TIME] - s[S_LAST_SWAP] < c[C_MIN_SWING] * s[S_PERIOD]:
+        return False
+    jac = gen.swing_ankle_jacobian(q, p_plant)
+    vy = 0.0
+    for i in range(9):
+        vy += jac[1, i] * state[9 + i]
+    return vy < 0.0
+
+
+@njit
+def run_ticks(
+    state: FloatArray,
+    s: FloatArray,
+    c: FloatArray,
+    p_plant: FloatArray,
+    p_model: FloatArray,
+    ref: FloatArray,
+    white: FloatArray,
+    rows: FloatArray,
+    events: FloatArray,
+) -> tuple[FloatArray, int, int, int]:
+    """Up to ``rows.shape[0]`` ticks; stops after the tick in which the swing foot lands or the body falls.
+
+    Returns:
+        ``(state, ticks_done, n_events, status)``, status ``TICK_LANDED``, ``TICK_FALLEN`` or ``TICK_DONE``;
+        ``events`` holds ``n_events`` DSP heel strikes (time, leg).
+    """
+    n_events = 0
+    for k in range(rows.shape[0]):
+        state, seen = tick(state, s, c, p_plant, p_model, ref, white[k], rows[k], events[n_events:])
+        n_events += seen
+        if s[S_FALLEN] > 0.5:
+            continue
+        if has_fallen(state, c, p_plant):
+            s[S_FALLEN] = 1.0
+            return state, k + 1, n_events, TICK_FALLEN
+        if swing_foot_landed(state, s, c, p_plant):
+            return state, k + 1, n_events, TICK_LANDED
+    return state, rows.shape[0], n_events, TICK_DONE

@@ -1,0 +1,57 @@
+"""The columns of one 1 kHz telemetry sample: everything the device measures, and the simulator's truth.
+
+Physical legs are ``left`` and ``right``; the model's stance/swing labelling never leaves the simulator.
+Angles are flexion positive (paper convention), torques are the ones acting on the joint or pulley.
+"""
+
+from __future__ import annotations
+
+LEGS = ("right", "left")
+"""Physical legs in index order: 0 = right, 1 = left."""
+RIGHT = 0
+LEFT = 1
+
+GLOBAL_COLUMNS = (
+    "time_s",
+    "gait_phase",
+    "gait_period_s",
+    "amplitude_scale",
+    "torso_angle_rad",
+    "torso_rate_rad_s",
+)
+LEG_COLUMNS = (
+    "hip_angle_rad",
+    "knee_angle_rad",
+    "hip_velocity_rad_s",
+    "knee_velocity_rad_s",
+    "hip_desired_rad",
+    "knee_desired_rad",
+    "hip_torque_nm",
+    "knee_torque_nm",
+    "pulley_a_angle_rad",
+    "pulley_b_angle_rad",
+    "pulley_a_velocity_rad_s",
+    "pulley_b_velocity_rad_s",
+    "pulley_a_torque_nm",
+    "pulley_b_torque_nm",
+    "heel_pressure_n",
+    "metatarsal_pressure_n",
+    "stance",
+    "assistance",
+    "wearer_hip_torque_nm",
+    "wearer_knee_torque_nm",
+)
+"""Per-leg columns. ``*_desired_rad`` is the reference at the applied amplitude (what full assistance
+tracks); ``hip/knee_torque_nm`` is what the joint torque sensors read (the belts' torque on the joint);
+``pulley_*_torque_nm`` the actuator torque (from q-axis current); ``wearer_*`` is simulation truth that no
+real sensor gives."""
+
+COLUMNS: tuple[str, ...] = GLOBAL_COLUMNS + tuple(f"{leg}_{c}" for leg in LEGS for c in LEG_COLUMNS)
+COLUMN_INDEX = {name: i for i, name in enumerate(COLUMNS)}
+N_GLOBAL = len(GLOBAL_COLUMNS)
+N_LEG = len(LEG_COLUMNS)
+
+
+def leg_column(leg: int, name: str) -> int:
+    """Index of a per-leg column for physical leg ``leg`` (0 right, 1 left)."""
+    return N_GLOBAL + leg * N_LEG + LEG_COLUMNS.index(name)

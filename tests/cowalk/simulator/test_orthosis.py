@@ -1,0 +1,206 @@
+"""The simulated orthosis walking: determinism, cadence, settings, ramps, stance detection, falls."""
+
+import numpy as np
+import pytest
+
+from cowalk.cable_differential import PulleyRatios, joint_from_pulley
+from cowalk.controller import CONTROL_PERIOD_S
+from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
+from cowalk.simulator.settings import DeviceSettings, SettingRangeError
+from cowalk.simulator.telemetry import COLUMNS, LEFT, RIGHT
+from cowalk.simulator.wearer import WearerProfile
+
+
+def rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x**2)))
+
+
+@pytest.fixture(scope="module")
+def walk() -> tuple[SimulatedOrthosis, np.ndarray, np.ndarray]:
+    sim = SimulatedOrthosis()
+    block = sim.run(12_000)
+    return sim, block.samples, block.heel_strikes
+
+
+def test_same_seed_gives_the_same_walk_however_the_run_is_split() -> None:
+    one = SimulatedOrthosis(SimulationConfig(seed=3)).run(3000).samples
+    split = SimulatedOrthosis(SimulationConfig(seed=3))
+    parts = np.vstack([split.run(n).samples for n in (700, 1, 1299, 1000)])
+    assert np.array_equal(one, parts)
+
+
+def test_another_seed_gives_another_walk() -> None:
+    a = SimulatedOrthosis(SimulationConfig(seed=1)).run(2000).samples
+    b = SimulatedOrthosis(SimulationConfig(seed=2)).run(2000).samples
+    assert not np.allclose(a, b)
+
+
+def test_samples_come_at_1_khz_with_every_column(walk: tuple) -> None:
+    _, samples, _ = walk
+    assert samples.shape == (12_000, len(COLUMNS))
+    assert np.diff(samples[:, 0]) == pytest.approx(np.full(11_999, CONTROL_PERIOD_S))
+    assert np.all(np.isfinite(samples))
+
+
+def test_heel_strikes_come_once_a_period_with_the_legs_half_a_cycle_apart(walk: tuple) -> None:
+    _, _, strikes = walk
+    right = strikes[strikes[:, 1] == RIGHT, 0]
+    left = strikes[strikes[:, 1] == LEFT, 0]
+    assert right.size >= 7
+    assert np.diff(right)[1:] == pytest.approx(np.full(right.size - 2, 1.41), abs=0.05)
+    offsets = left[1 : right.size] - right[1 : left.size]
+    assert offsets == pytest.approx(np.full(offsets.size, 0.705), abs=0.05)
+
+
+def test_dsp_detects_every_landing_from_foot_pressure_within_30_ms(walk: tuple) -> None:
+    sim, _, strikes = walk
+    detected = strikes[:, 0]
+    for landing in sim.landing_times_s:
+        assert np.any((detected >= landing) & (detected <= landing + 0.03)), landing
+
+
+def test_stance_flags_follow_the_pressure_threshold_with_hysteresis(walk: tuple) -> None:
+    _, samples, _ = walk
+    for leg in ("right", "left"):
+        heel = samples[:, COLUMNS.index(f"{leg}_heel_pressure_n")]
+        meta = samples[:, COLUMNS.index(f"{leg}_metatarsal_pressure_n")]
+        stance = samples[:, COLUMNS.index(f"{leg}_stance")] > 0.5
+        pressure = np.maximum(heel, meta)
+        assert np.all(stance[pressure > 40.0])  # either FSR above the threshold: stance
+        assert not np.any(stance[pressure < 20.0])  # both below half of it: swing
+        rises = np.flatnonzero(~stance[:-1] & stance[1:]) + 1
+        assert np.all(pressure[rises] > 40.0)
+        assert 0.5 < stance.mean() < 0.8  # stance plus double support is about 60-70 % of the cycle
+
+
+def test_heel_strikes_are_never_detected_twice_in_a_stride(walk: tuple) -> None:
+    _, _, strikes = walk
+    for leg in (RIGHT, LEFT):
+        times = strikes[strikes[:, 1] == leg, 0]
+        assert np.diff(times).min() > 0.8 * 1.41
+
+
+def test_full_assistance_leaves_only_the_belt_compliance_as_error(walk: tuple) -> None:
+    # Paper §IV: the pulleys follow their trajectories, the belts stretch under the joint loads.
+    _, samples, _ = walk
+    late = samples[:, 0] > 3.0
+
+    def col(name: str) -> np.ndarray:
+        return samples[late, COLUMNS.index(name)]
+
+    for leg in ("right", "left"):
+        implied_hip, implied_knee = joint_from_pulley(
+            col(f"{leg}_pulley_a_angle_rad"), col(f"{leg}_pulley_b_angle_rad"), PulleyRatios()
+        )
+        for joint, implied in (("hip", implied_hip), ("knee", implied_knee)):
+            desired = col(f"{leg}_{joint}_desired_rad")
+            assert rms(col(f"{leg}_{joint}_angle_rad") - desired) < 0.2
+            assert rms(implied - desired) < 0.03
+
+
+def test_pulley_torque_never_exceeds_the_limit_nor_its_rate(walk: tuple) -> None:
+    _, samples, _ = walk
+    for name in ("right_pulley_a", "right_pulley_b", "left_pulley_a", "left_pulley_b"):
+        torque = samples[:, COLUMNS.index(f"{name}_torque_nm")]
+        assert np.abs(torque).max() <= 31.25
+        assert np.abs(np.diff(torque)).max() <= 2000.0 * CONTROL_PERIOD_S + 1e-9
+
+
+def test_assistance_change_ramps_and_never_steps_the_torque() -> None:
+    sim = SimulatedOrthosis()
+    before = sim.run(2500)
+    sim.set_assistance(RIGHT, 0.2)
+    after = sim.run(6000)
+    applied = after.column("right_assistance")
+    assert applied[0] == pytest.approx(1.0 - 0.2 * CONTROL_PERIOD_S)
+    assert np.abs(np.diff(applied)).max() <= 0.2 * CONTROL_PERIOD_S + 1e-12
+    assert applied[-1] == pytest.approx(0.2)
+    assert sim.applied_settings().assistance_right == pytest.approx(0.2)
+    assert after.column("left_assistance") == pytest.approx(np.ones(6000))
+    torque = np.concatenate(
+        [before.column("right_pulley_a_torque_nm"), after.column("right_pulley_a_torque_nm")]
+    )
+    assert np.abs(np.diff(torque)).max() <= 2.0 + 1e-9
+
+
+def test_a_new_gait_period_takes_effect_at_a_heel_strike() -> None:
+    sim = SimulatedOrthosis()
+    sim.run(1800)
+    sim.set_gait_period(1.2)
+    assert sim.applied_settings().gait_period_s == pytest.approx(1.41)
+    block = sim.run(3000)
+    period = block.column("gait_period_s")
+    change = int(np.flatnonzero(np.isclose(period, 1.2))[0])
+    assert np.all(period[:change] == 1.41)
+    strike_times = block.heel_strikes[:, 0]
+    assert block.samples[change, 0] == pytest.approx(strike_times[0], abs=1e-9)
+    assert np.all(period[change:] == 1.2)
+
+
+@pytest.mark.parametrize(
+    ("call", "value"),
+    [
+        ("assistance", 1.5),
+        ("assistance", -0.1),
+        ("assistance", float("nan")),
+        ("period", 0.2),
+        ("period", 9.0),
+    ],
+)
+def test_out_of_range_settings_are_refused_and_change_nothing(call: str, value: float) -> None:
+    sim = SimulatedOrthosis()
+    before = sim.applied_settings()
+    with pytest.raises(SettingRangeError) as caught:
+        if call == "assistance":
+            sim.set_assistance(LEFT, value)
+        else:
+            sim.set_gait_period(value)
+    assert caught.value.low < caught.value.high
+    sim.run(10)
+    assert sim.applied_settings() == before
+
+
+def test_zero_assistance_is_transparent_for_a_wearer_who_walks_alone() -> None:
+    healthy = WearerProfile(torque_share_right=1.0, torque_share_left=1.0)
+    transparent = SimulatedOrthosis(
+        SimulationConfig(wearer=healthy, settings=DeviceSettings(assistance_right=0.0, assistance_left=0.0))
+    ).run(6000)
+    guided = SimulatedOrthosis().run(6000)
+    late = transparent.column("time_s") > 2.0
+    for joint in ("right_hip", "right_knee", "left_hip", "left_knee"):
+        free = rms(transparent.column(f"{joint}_torque_nm")[late])
+        full = rms(guided.column(f"{joint}_torque_nm")[late])
+        assert free < 0.1 * full
+
+
+def test_a_weaker_leg_needs_more_torque_from_the_device() -> None:
+    paretic = WearerProfile(torque_share_right=1.0, torque_share_left=0.3)
+    block = SimulatedOrthosis(SimulationConfig(wearer=paretic)).run(6000)
+    late = block.column("time_s") > 2.0
+    assert rms(block.column("left_hip_torque_nm")[late]) > 1.5 * rms(
+        block.column("right_hip_torque_nm")[late]
+    )
+
+
+def test_stopping_brings_the_legs_smoothly_to_standing() -> None:
+    sim = SimulatedOrthosis()
+    sim.run(2000)
+    sim.set_walking(False)
+    block = sim.run(5000)
+    amplitude = block.column("amplitude_scale")
+    assert np.abs(np.diff(amplitude)).max() <= 0.4 * CONTROL_PERIOD_S + 1e-12
+    assert amplitude[-1] == 0.0
+    assert sim.applied_settings().walking is False
+    assert not sim.fallen
+    for joint in ("right_hip", "right_knee", "left_hip", "left_knee"):
+        assert abs(block.column(f"{joint}_angle_rad")[-1]) < 0.1
+
+
+def test_a_passive_wearer_without_assistance_falls_and_the_drives_go_off() -> None:
+    sim = SimulatedOrthosis(
+        SimulationConfig(settings=DeviceSettings(assistance_right=0.0, assistance_left=0.0))
+    )
+    block = sim.run(8000)
+    assert sim.fallen
+    torque = block.column("right_pulley_a_torque_nm")
+    assert torque[-1000:] == pytest.approx(np.zeros(1000))

@@ -1,0 +1,98 @@
+"""``cowalk sim run`` as a user runs it."""
+
+import gzip
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from cowalk.simulator.telemetry import COLUMNS
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "cowalk_cli", "sim", "run", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+
+
+def run_json(*args: str) -> Any:
+    done = run_cli(*args, "--json")
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
+def test_summary_has_every_joint_and_pulley_and_writes_the_time_series(tmp_path: Path) -> None:
+    out = tmp_path / "walk.npz"
+    summary = run_json("--strides", "3", "--out", str(out))
+    assert summary["strides"] == 3
+    assert summary["realtime_factor"] > 0
+    assert set(summary["joints"]) == {"left_hip", "left_knee", "right_hip", "right_knee"}
+    assert set(summary["pulleys"]) == {"left_a", "left_b", "right_a", "right_b"}
+    for joint in summary["joints"].values():
+        assert set(joint) >= {"rms_error_rad", "rms_compliance_error_rad", "peak_torque_nm"}
+    for pulley in summary["pulleys"].values():
+        assert set(pulley) >= {"peak_mean_torque_nm", "peak_speed_rad_s"}
+    with np.load(out) as data:
+        assert list(data["columns"]) == list(COLUMNS)
+        assert data["samples"].shape[1] == len(COLUMNS)
+        assert data["samples"].shape[0] == pytest.approx(summary["simulated_time_s"] * 1000, abs=1)
+        assert data["heel_strikes"].shape[1] == 2
+
+
+def test_overrides_reach_the_simulated_session(tmp_path: Path) -> None:
+    out = tmp_path / "walk.csv.gz"
+    summary = run_json(
+        "--strides",
+        "2",
+        "--assist-left",
+        "40",
+        "--period",
+        "1.2",
+        "--mass",
+        "80",
+        "--seed",
+        "4",
+        "--out",
+        str(out),
+    )
+    assert summary["settings"]["assistance_left"] == pytest.approx(0.4)
+    assert summary["settings"]["assistance_right"] == pytest.approx(1.0)
+    assert summary["settings"]["gait_period_s"] == pytest.approx(1.2)
+    assert summary["wearer"]["mass_kg"] == 80.0
+    assert summary["seed"] == 4
+    with gzip.open(out, "rt") as handle:
+        header = handle.readline().strip().split(",")
+        first = handle.readline().strip().split(",")
+    assert header == list(COLUMNS)
+    assert float(first[header.index("gait_period_s")]) == pytest.approx(1.2)
+
+
+def test_the_same_seed_gives_the_same_summary() -> None:
+    a = run_json("--strides", "2", "--seed", "9")
+    b = run_json("--strides", "2", "--seed", "9")
+    assert a["joints"] == b["joints"]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("--assist-left", "140"),
+        ("--strides", "0"),
+        ("--period", "-1"),
+        ("--out", "walk.parquet"),
+        ("--period", "0.3"),
+    ],
+)
+def test_bad_arguments_exit_2_with_a_message(args: tuple[str, ...], tmp_path: Path) -> None:
+    done = run_cli("--strides", "2", *args)
+    assert done.returncode == 2
+    assert "expected" in done.stderr or "must be within" in done.stderr
+    assert done.stdout == ""
