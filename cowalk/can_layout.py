@@ -1,0 +1,337 @@
+"""The orthosis on the CAN bus: topology, node ids, PDO layouts with their scaling, and the bus budget.
+
+One source of truth for the simulated device, the bridge and the EDS files (``tools/generate_eds.py``).
+
+Topology (paper §III.C: the DSP has two CAN controllers): one 1 Mbit/s bus per leg. On each bus the
+controller (DSP, node 1) is NMT master and SYNC producer, and two CiA 402 drives (pulley A node 2,
+pulley B node 3) run cyclic synchronous torque. The bridge (node 0x10) only listens, produces its
+heartbeat and talks SDO to the controller.
+
+Per bus and 1 ms cycle: SYNC with counter, one RPDO carrying both drives' target torque (each drive
+skips the other's bytes with a dummy mapping), one TPDO per drive (position, torque, statusword; the
+bridge differentiates position for speed), and two controller TPDOs for the leg (angles and torques;
+desired angles and foot pressures). Slower: the gait state (100 Hz, and at once on a stance change), the
+applied settings (10 Hz, and at once on a change), heartbeats (10 Hz). That is about 72 % of the bus.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+BITRATE_BIT_S = 1_000_000
+"""Both buses run at 1 Mbit/s."""
+BUS_LOAD_LIMIT = 0.8
+"""Each bus stays at or below this share of its bit rate."""
+CYCLE_HZ = 1000
+"""SYNC rate = control rate."""
+SYNC_COUNTER_OVERFLOW = 240
+"""CiA 301 0x1019: the SYNC counter runs 1..240, so the bridge sees a lost SYNC."""
+HEARTBEAT_PRODUCER_MS = 100
+"""Every node's heartbeat period (0x1017)."""
+HEARTBEAT_CONSUMER_FACTOR = 2.5
+"""A node is lost after this many producer periods without a heartbeat."""
+
+CONTROLLER_NODE_ID = 1
+DRIVE_A_NODE_ID = 2
+DRIVE_B_NODE_ID = 3
+BRIDGE_NODE_ID = 0x10
+SYNC_COB_ID = 0x080
+EMCY_BASE = 0x080
+HEARTBEAT_BASE = 0x700
+SDO_TX_BASE = 0x580
+SDO_RX_BASE = 0x600
+TORQUE_RPDO_COB_ID = 0x200 + CONTROLLER_NODE_ID
+
+# Scaling of the wire values.
+ANGLE_RAD_PER_COUNT = 1e-4
+TORQUE_NM_PER_COUNT = 1e-2
+PRESSURE_N_PER_COUNT = 0.1
+RATE_RAD_S_PER_COUNT = 1e-3
+PHASE_PER_COUNT = 1.0 / 65536.0
+PERMILLE = 1e-3
+ENCODER_COUNTS_PER_MOTOR_REV = 1 << 18
+"""Heidenhain EBI 1135 single-turn resolution (18 bit)."""
+DRIVE_RATIO = 102
+PULLEY_RAD_PER_COUNT = 2.0 * math.pi / (ENCODER_COUNTS_PER_MOTOR_REV * DRIVE_RATIO)
+MOTOR_RATED_TORQUE_MNM = 306
+"""CiA 402 0x6076: torques 0x6071/0x6077 are in per mille of this motor torque."""
+PULLEY_NM_PER_PERMILLE = MOTOR_RATED_TORQUE_MNM * 1e-3 * DRIVE_RATIO * 1e-3
+
+# Controller manufacturer objects (settings by SDO).
+OBJ_ASSISTANCE = 0x2000  # sub 1 right, sub 2 left: UNSIGNED16 per mille, 0..1000
+OBJ_GAIT_PERIOD = 0x2001  # UNSIGNED16 ms
+OBJ_WALK = 0x2002  # UNSIGNED8: 0 stop, 1 walk
+OBJ_FAULT_RESET = 0x2003  # UNSIGNED8: write 1
+OBJ_APPLIED = 0x2010  # read-only: sub 1/2 assistance per mille, sub 3 period ms, sub 4 walking
+OBJ_DEVICE_STATE = 0x2020  # read-only: sub 1 fault code (UNSIGNED16), sub 2 fallen (UNSIGNED8)
+GAIT_PERIOD_MIN_MS = 900
+GAIT_PERIOD_MAX_MS = 4000
+ASSISTANCE_MAX_PERMILLE = 1000
+
+# Gait state bits (controller TPDO3).
+STATE_STANCE_RIGHT = 0x01
+STATE_STANCE_LEFT = 0x02
+STATE_WALKING = 0x04
+STATE_FAULT = 0x08
+STATE_FALLEN = 0x10
+
+# EMCY error codes (CiA 301 / 402 ranges; 0xFFxx manufacturer specific).
+EMCY_DRIVE_OVER_TEMPERATURE = 0x4310
+EMCY_HEARTBEAT_LOST = 0x8130
+EMCY_TORQUE_SATURATION = 0xFF01
+EMCY_FALL_DETECTED = 0xFF02
+EMCY_TEXT = {
+    EMCY_DRIVE_OVER_TEMPERATURE: "A drive is too hot; its torque is off until it cools and is reset.",
+    EMCY_HEARTBEAT_LOST: (
+        "The controller lost the bridge's heartbeat; it keeps the settings and finishes the stride."
+    ),
+    EMCY_TORQUE_SATURATION: (
+        "A pulley has been at its torque limit for a while; the device cannot give more help."
+    ),
+    EMCY_FALL_DETECTED: "The wearer has fallen; the drives are off.",
+}
+
+
+@dataclass(frozen=True)
+class PdoField:
+    """One mapped object of a PDO.
+
+    Attributes:
+        name: the quantity (telemetry naming without the leg prefix).
+        index: object index; 0x0002-0x0007 are CiA 301 dummy entries (skipped bytes).
+        subindex: object subindex.
+        code: ``struct`` code of the wire type.
+        scale: SI units per count (0 for dummies and bit fields kept raw).
+    """
+
+    name: str
+    index: int
+    subindex: int
+    code: str
+    scale: float
+
+    @property
+    def size(self) -> int:
+        """Bytes on the wire."""
+        return struct.calcsize("<" + self.code)
+
+
+@dataclass(frozen=True)
+class PdoLayout:
+    """One PDO as it appears on a bus.
+
+    Attributes:
+        name: e.g. ``controller_tpdo1``.
+        cob_id: CAN identifier.
+        producer: node id that transmits it.
+        fields: mapped objects in order.
+        period_ms: cyclic period in ms (1 = every SYNC).
+        event_driven: also sent at once when its content changes.
+        pdo_number: 1-based number within the producer's TPDOs (or RPDOs for the torque command).
+        rpdo: True for the target-torque PDO the drives receive.
+    """
+
+    name: str
+    cob_id: int
+    producer: int
+    fields: tuple[PdoField, ...]
+    period_ms: int
+    event_driven: bool = False
+    pdo_number: int = 1
+    rpdo: bool = False
+
+    @property
+    def struct_format(self) -> str:
+        """Little-endian ``struct`` format of the payload."""
+        return "<" + "".join(f.code for f in self.fields)
+
+    @property
+    def dlc(self) -> int:
+        """Payload length in bytes."""
+        return struct.calcsize(self.struct_format)
+
+
+def _f(name: str, index: int, sub: int, code: str, scale: float) -> PdoField:
+    return PdoField(name, index, sub, code, scale)
+
+
+DUMMY_INTEGER16 = 0x0003
+CONTROLLER_TPDO1 = PdoLayout(
+    "controller_tpdo1",
+    0x180 + CONTROLLER_NODE_ID,
+    CONTROLLER_NODE_ID,
+    (
+        _f("hip_angle_rad", 0x2100, 1, "h", ANGLE_RAD_PER_COUNT),
+        _f("knee_angle_rad", 0x2100, 2, "h", ANGLE_RAD_PER_COUNT),
+        _f("hip_torque_nm", 0x2101, 1, "h", TORQUE_NM_PER_COUNT),
+        _f("knee_torque_nm", 0x2101, 2, "h", TORQUE_NM_PER_COUNT),
+    ),
+    period_ms=1,
+    pdo_number=1,
+)
+CONTROLLER_TPDO2 = PdoLayout(
+    "controller_tpdo2",
+    0x280 + CONTROLLER_NODE_ID,
+    CONTROLLER_NODE_ID,
+    (
+        _f("hip_desired_rad", 0x2102, 1, "h", ANGLE_RAD_PER_COUNT),
+        _f("knee_desired_rad", 0x2102, 2, "h", ANGLE_RAD_PER_COUNT),
+        _f("heel_pressure_n", 0x2103, 1, "H", PRESSURE_N_PER_COUNT),
+        _f("metatarsal_pressure_n", 0x2103, 2, "H", PRESSURE_N_PER_COUNT),
+    ),
+    period_ms=1,
+    pdo_number=2,
+)
+CONTROLLER_TPDO3 = PdoLayout(
+    "controller_tpdo3",
+    0x380 + CONTROLLER_NODE_ID,
+    CONTROLLER_NODE_ID,
+    (
+        _f("torso_angle_rad", 0x2104, 1, "h", ANGLE_RAD_PER_COUNT),
+        _f("torso_rate_rad_s", 0x2104, 2, "h", RATE_RAD_S_PER_COUNT),
+        _f("gait_phase", 0x2105, 1, "H", PHASE_PER_COUNT),
+        _f("gait_state", 0x2105, 2, "B", 0.0),
+        _f("stride_count", 0x2105, 3, "B", 0.0),
+    ),
+    period_ms=10,
+    event_driven=True,
+    pdo_number=3,
+)
+CONTROLLER_TPDO4 = PdoLayout(
+    "controller_tpdo4",
+    0x480 + CONTROLLER_NODE_ID,
+    CONTROLLER_NODE_ID,
+    (
+        _f("assistance_right", OBJ_APPLIED, 1, "H", PERMILLE),
+        _f("assistance_left", OBJ_APPLIED, 2, "H", PERMILLE),
+        _f("gait_period_s", OBJ_APPLIED, 3, "H", 1e-3),
+        _f("walking", OBJ_APPLIED, 4, "B", 0.0),
+        _f("amplitude_scale", OBJ_APPLIED, 5, "B", 0.01),
+    ),
+    period_ms=100,
+    event_driven=True,
+    pdo_number=4,
+)
+TORQUE_RPDO = PdoLayout(
+    "torque_rpdo",
+    TORQUE_RPDO_COB_ID,
+    CONTROLLER_NODE_ID,
+    (
+        _f("pulley_a_target_torque", 0x6071, 0, "h", PULLEY_NM_PER_PERMILLE),
+        _f("pulley_b_target_torque", 0x6071, 0, "h", PULLEY_NM_PER_PERMILLE),
+    ),
+    period_ms=1,
+    pdo_number=1,
+    rpdo=True,
+)
+
+
+def drive_tpdo(node_id: int, pulley: str) -> PdoLayout:
+    """TPDO1 of a drive: position 0x6064, torque 0x6077, statusword 0x6041."""
+    return PdoLayout(
+        f"drive_{pulley}_tpdo1",
+        0x180 + node_id,
+        node_id,
+        (
+            _f(f"pulley_{pulley}_angle_rad", 0x6064, 0, "i", PULLEY_RAD_PER_COUNT),
+            _f(f"pulley_{pulley}_torque_nm", 0x6077, 0, "h", PULLEY_NM_PER_PERMILLE),
+            _f(f"pulley_{pulley}_statusword", 0x6041, 0, "H", 0.0),
+        ),
+        period_ms=1,
+        pdo_number=1,
+    )
+
+
+DRIVE_A_TPDO = drive_tpdo(DRIVE_A_NODE_ID, "a")
+DRIVE_B_TPDO = drive_tpdo(DRIVE_B_NODE_ID, "b")
+BUS_PDOS: tuple[PdoLayout, ...] = (
+    TORQUE_RPDO,
+    DRIVE_A_TPDO,
+    DRIVE_B_TPDO,
+    CONTROLLER_TPDO1,
+    CONTROLLER_TPDO2,
+    CONTROLLER_TPDO3,
+    CONTROLLER_TPDO4,
+)
+"""What each leg's bus carries, besides SYNC, heartbeats, EMCY and SDO."""
+BUS_NODES = (CONTROLLER_NODE_ID, DRIVE_A_NODE_ID, DRIVE_B_NODE_ID, BRIDGE_NODE_ID)
+
+
+@dataclass(frozen=True)
+class BusLayout:
+    """One physical bus.
+
+    Attributes:
+        name: ``right`` or ``left`` (the leg it serves).
+        channel: index of the DSP's CAN controller (0, 1).
+    """
+
+    name: str
+    channel: int
+
+
+BUSES = (BusLayout("right", 0), BusLayout("left", 1))
+
+
+def frame_bits_worst_case(data_bytes: int) -> int:
+    """Bits of a classical base-format frame with the worst-case stuffing, interframe space included.
+
+    ``47 + 8n`` fixed bits, plus one stuff bit per four of the ``34 + 8n`` stuffable ones (CiA):
+    0 bytes → 55, 8 bytes → 135.
+    """
+    if not 0 <= data_bytes <= 8:
+        raise ValueError(f"a classical CAN frame carries 0-8 data bytes, got {data_bytes}")
+    return 47 + 8 * data_bytes + (34 + 8 * data_bytes - 1) // 4
+
+
+@dataclass(frozen=True)
+class TrafficItem:
+    """One periodic frame stream on a bus."""
+
+    name: str
+    data_bytes: int
+    frames_per_s: float
+
+    @property
+    def bits_per_s(self) -> float:
+        """Worst-case bits per second."""
+        return frame_bits_worst_case(self.data_bytes) * self.frames_per_s
+
+
+@dataclass(frozen=True)
+class BusLoad:
+    """The computed worst-case load of one bus."""
+
+    name: str
+    items: tuple[TrafficItem, ...]
+    bitrate_bit_s: int = BITRATE_BIT_S
+
+    @property
+    def bits_per_s(self) -> float:
+        """Sum over the streams."""
+        return sum(i.bits_per_s for i in self.items)
+
+    @property
+    def frames_per_s(self) -> float:
+        """Frames per second."""
+        return sum(i.frames_per_s for i in self.items)
+
+    @property
+    def load_fraction(self) -> float:
+        """Share of the bit rate used, worst case."""
+        return self.bits_per_s / self.bitrate_bit_s
+
+
+def bus_traffic() -> tuple[TrafficItem, ...]:
+    """Every periodic stream of one leg's bus (event-driven PDOs counted at their cyclic rate)."""
+    items = [TrafficItem("sync", 1, CYCLE_HZ)]
+    items += [TrafficItem(p.name, p.dlc, 1000.0 / p.period_ms) for p in BUS_PDOS]
+    items += [TrafficItem(f"heartbeat_{n:#04x}", 1, 1000.0 / HEARTBEAT_PRODUCER_MS) for n in BUS_NODES]
+    return tuple(items)
+
+
+def computed_bus_loads() -> tuple[BusLoad, ...]:
+    """The worst-case load of each bus."""
+    return tuple(BusLoad(bus.name, bus_traffic()) for bus in BUSES)
