@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -133,8 +133,3 @@ def run_experiment(
         for leg, s in per_leg.items()
     }
     return ExperimentRun(protocol=protocol, telemetry=telemetry, heel_strikes_s=analysed, wall_time_s=wall)
-
-
-def with_overrides(protocol: ExperimentProtocol, **changes: object) -> ExperimentProtocol:
-    """A copy of ``protocol`` with top-level fields replaced (``strides``, ``config``, ...)."""
-    return replace(protocol, **changes)  # type: ignore[arg-type]

@@ -1,17 +1,19 @@
 """A short run of the paper's experiment and its gait-cycle report."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from cowalk.gait_report import GaitReport
-from cowalk.simulator.experiment import PAPER_2021, ExperimentRun, run_experiment, with_overrides
+from cowalk.simulator.experiment import PAPER_2021, ExperimentRun, run_experiment
 
 STRIDES = 12
 
 
 @pytest.fixture(scope="module")
 def run() -> ExperimentRun:
-    return run_experiment(with_overrides(PAPER_2021, strides=STRIDES))
+    return run_experiment(replace(PAPER_2021, strides=STRIDES))
 
 
 @pytest.fixture(scope="module")
