@@ -1,14 +1,18 @@
-"""``cowalk demo``: the main job. Until the server exists it runs the pulley-ratio design study."""
+"""``cowalk demo``: the main job. Until the server exists: the design study and the paper's experiment."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
+from cowalk.actuator import PULLEY_TORQUE_LIMIT_NM
 from cowalk.design_spec import design_load
 from cowalk.pulley_ratio import optimize
+from cowalk.simulator.experiment import PAPER_2021, run_experiment
 from cowalk_cli.design import spec_payload
 from cowalk_cli.design_plot import draw_design_figure
+from cowalk_cli.gait_plot import draw_gait_figure
 from cowalk_cli.output import print_table, progress
 
 DEFAULT_OUT_DIR = Path("out")
@@ -16,20 +20,32 @@ DEFAULT_OUT_DIR = Path("out")
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``demo`` to the root parser."""
-    demo = subparsers.add_parser("demo", help="run the main job (today: the design study)")
+    demo = subparsers.add_parser("demo", help="run the main job (today: design study and paper experiment)")
     demo.add_argument("--out", type=Path, default=DEFAULT_OUT_DIR, help="folder for figures (default out/)")
     demo.set_defaults(handler=run_demo)
 
 
+def _stride_progress(done: int, wanted: int) -> None:
+    print(
+        f"\r... walking the paper's experiment: {done}/{wanted} strides", end="", file=sys.stderr, flush=True
+    )
+
+
 def run_demo(args: argparse.Namespace) -> int:
-    """Print the design spec and the optimiser's result and draw the design figure."""
+    """Print the design study and the simulated §IV experiment, and draw their figures."""
     spec = spec_payload(100.0, 0.6)
     load = design_load()
     result = optimize(load, progress=progress)
-    figure = args.out / "design.png"
-    progress(f"drawing {figure}")
-    draw_design_figure(result, load, figure)
+    design_figure = args.out / "design.png"
+    draw_design_figure(result, load, design_figure)
+    run = run_experiment(PAPER_2021, progress=_stride_progress)
+    print(file=sys.stderr)
+    report = run.report()
+    gait_figure = args.out / "paper-2021-gait.png"
+    draw_gait_figure(report, gait_figure)
     chosen = result.chosen
+    peak = max(p.peak_mean_torque_nm for p in report.pulleys.values())
+    hip, knee = report.joints["right_hip"], report.joints["right_knee"]
     print_table(
         [
             ("design spec hip / knee", f"{spec['hip_spec_nm']:.2f} / {spec['knee_spec_nm']:.2f} N·m"),
@@ -40,7 +56,11 @@ def run_demo(args: argparse.Namespace) -> int:
                 "chosen γa, γb",
                 f"{chosen.ratios.gamma_a:.3f}, {chosen.ratios.gamma_b:.3f} (J = {chosen.j:.4f})",
             ),
-            ("figure", str(figure)),
+            ("paper-2021 strides per leg", str(min(report.strides.values()))),
+            ("  real-time factor", f"{run.realtime_factor:.0f}x"),
+            ("  right hip / knee rms error", f"{hip.rms_error_rad:.3f} / {knee.rms_error_rad:.3f} rad"),
+            ("  peak mean pulley torque", f"{peak:.2f} N·m = {peak / PULLEY_TORQUE_LIMIT_NM:.1%} of τ_lim"),
+            ("figures", f"{design_figure}, {gait_figure}"),
         ]
     )
     return 0
