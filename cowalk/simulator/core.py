@@ -45,7 +45,8 @@ S_NOISE = 23  # wearer torque noise state, [R_hip, R_knee, L_hip, L_knee] (4)
 S_STRIDE_FACTOR = 27  # wearer's amplitude factor of the current stride (2)
 S_SATURATED_TICKS = 29  # consecutive ticks with a saturated pulley torque
 S_FALLEN = 30  # 1 once the wearer has fallen: torques off, the plant lies still
-STATE_SIZE = 31
+S_PULLEY_SCALE = 31  # share of the commanded torque each drive delivers, physical [R_a, R_b, L_a, L_b] (4)
+STATE_SIZE = 35
 
 # --- constants ------------------------------------------------------------------------------------
 C_DT = 0
@@ -213,7 +214,8 @@ def _dsp_torques(
 ) -> None:
     """The DSP: ramp settings, evaluate the reference (``refs``), Eq. 18-19 in its own stance labelling.
 
-    Writes the rate-limited physical pulley torques ``[R_a, R_b, L_a, L_b]`` into ``tau_pulley``.
+    Writes the physical pulley torques ``[R_a, R_b, L_a, L_b]`` the drives deliver into ``tau_pulley``: the
+    rate-limited command times each drive's torque scale (1 unless a drive fault is ramping it off).
     """
     dt = c[C_DT]
     s[S_AMPLITUDE] = ramp_toward(s[S_AMPLITUDE], s[S_TARGET_AMPLITUDE], c[C_AMPLITUDE_RATE] * dt)
@@ -258,8 +260,9 @@ def _dsp_torques(
         slot = 0 if leg == dsp_stance else 2
         for side in range(2):
             i = 2 * leg + side
-            tau_pulley[i] = ramp_toward(s[S_TAU_PREV + i], tau_dsp[slot + side], max_step)
-            s[S_TAU_PREV + i] = tau_pulley[i]
+            command = ramp_toward(s[S_TAU_PREV + i], tau_dsp[slot + side], max_step)
+            s[S_TAU_PREV + i] = command
+            tau_pulley[i] = command * s[S_PULLEY_SCALE + i]  # a faulted drive delivers less (or none)
             saturated = saturated or abs(tau_dsp[slot + side]) >= c[C_TAU_LIM]
     s[S_SATURATED_TICKS] = s[S_SATURATED_TICKS] + 1.0 if saturated else 0.0
 

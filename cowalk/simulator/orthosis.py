@@ -19,6 +19,7 @@ from cowalk.dynamics.parameters import (
     DeviceParameters,
     combine_body_parameters,
 )
+from cowalk.errors import ParameterError
 from cowalk.gait_reference import winter_gait_reference
 from cowalk.simulator import core
 from cowalk.simulator.settings import DeviceSettings, check_assistance, check_gait_period
@@ -183,6 +184,7 @@ class SimulatedOrthosis:
         s[core.S_UNLOAD_START + RIGHT] = -1.0
         s[core.S_UNLOAD_START + LEFT] = 0.0
         s[core.S_STRIDE_FACTOR + RIGHT] = s[core.S_STRIDE_FACTOR + LEFT] = 1.0
+        s[core.S_PULLEY_SCALE : core.S_PULLEY_SCALE + 4] = 1.0
         state = np.zeros(18)
         gamma_a, gamma_b = self.plant.gamma_a, self.plant.gamma_b
         for leg in (RIGHT, LEFT):
@@ -251,6 +253,23 @@ class SimulatedOrthosis:
             SettingRangeError: outside the device's bounds.
         """
         self._s[core.S_PENDING_PERIOD] = check_gait_period(period_s)
+
+    def set_pulley_torque_scale(self, leg: int, pulley: int, factor: float) -> None:
+        """Share of its commanded torque a drive delivers (a drive fault ramps it to 0; 1 is healthy).
+
+        Args:
+            leg: 0 right, 1 left.
+            pulley: 0 pulley A, 1 pulley B.
+            factor: 0-1.
+
+        Raises:
+            ParameterError: leg, pulley or factor out of range.
+        """
+        if leg not in (RIGHT, LEFT) or pulley not in (0, 1) or not 0.0 <= factor <= 1.0:
+            raise ParameterError(
+                f"need leg 0/1, pulley 0/1 and a factor in [0, 1], got {leg}, {pulley}, {factor}"
+            )
+        self._s[core.S_PULLEY_SCALE + 2 * leg + pulley] = factor
 
     def set_walking(self, walking: bool) -> None:
         """Start walking, or bring the legs smoothly to standing."""

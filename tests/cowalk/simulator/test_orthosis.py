@@ -5,6 +5,7 @@ import pytest
 
 from cowalk.cable_differential import PulleyRatios, joint_from_pulley
 from cowalk.controller import CONTROL_PERIOD_S
+from cowalk.errors import ParameterError
 from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
 from cowalk.simulator.settings import DeviceSettings, SettingRangeError
 from cowalk.simulator.telemetry import COLUMNS, LEFT, RIGHT
@@ -204,3 +205,15 @@ def test_a_passive_wearer_without_assistance_falls_and_the_drives_go_off() -> No
     assert sim.fallen
     torque = block.column("right_pulley_a_torque_nm")
     assert torque[-1000:] == pytest.approx(np.zeros(1000))
+
+
+def test_a_drive_delivering_no_torque_leaves_its_pulley_unpowered() -> None:
+    sim = SimulatedOrthosis()
+    sim.run(1500)
+    sim.set_pulley_torque_scale(RIGHT, 0, 0.0)
+    block = sim.run(1500)
+    assert block.column("right_pulley_a_torque_nm") == pytest.approx(np.zeros(1500))
+    assert rms(block.column("right_pulley_b_torque_nm")) > 0.5
+    assert rms(block.column("left_pulley_a_torque_nm")) > 0.5
+    with pytest.raises(ParameterError):
+        sim.set_pulley_torque_scale(RIGHT, 2, 0.5)

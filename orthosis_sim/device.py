@@ -1,0 +1,476 @@
+"""``SimulatedDevice``: the simulated orthosis on its two CAN buses, one 1 ms control cycle at a time.
+
+Each ``cycle()`` (CiA 301 synchronous operation, paper §III.C at 1 kHz):
+
+1. read what arrived on each bus (SDO requests are answered here, the bridge's heartbeat is seen here);
+2. heartbeat consumer and link-loss reaction;
+3. SYNC (counter 1..240) on both buses;
+4. one tick of the ``SimulatedOrthosis``;
+5. per bus: the torque RPDO, each drive's TPDO1, controller TPDO1/TPDO2; TPDO3 every 10 ms and at once on
+   a stance change; TPDO4 every 100 ms and at once (at most every 10 ms) when the applied settings change;
+   heartbeats every 100 ms of simulated time; EMCY when a fault starts or ends.
+
+The 1 kHz PDOs are raw ``can.Message``s packed with precompiled structs (canopen's PDO classes are too slow
+at 6,000 frames/s per bus); canopen serves SDO, NMT and EMCY. Time is the cycle count, so a run is
+deterministic whether it is driven in lock-step or by ``RealtimeRunner``.
+
+Bridge heartbeat loss (controller 0x1016, 250 ms): the controller of that bus sends EMCY 0x8130 once, keeps
+the applied settings (writes to 0x2000, 0x2001 and walk = 1 are refused with 0x08000022; walk = 0, STOP, is
+always accepted), walks on to the end of the current stride (next right heel strike) and then stops walking:
+the reference amplitude ramps to standing (0.4 /s) under the torque rate limit, never a torque step. When the
+heartbeat returns, EMCY 0x0000 (error reset) and new settings are accepted again; walking does not restart
+by itself (write 0x2002 = 1). A loss that ends before the stride does cancels the stop.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from typing import ClassVar
+
+import can
+from canopen.sdo.exceptions import SdoAbortedError
+
+from cowalk import can_layout as lay
+from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
+from cowalk.simulator.settings import SettingRangeError
+from cowalk.simulator.telemetry import COLUMN_INDEX, LEFT, LEGS, RIGHT, leg_column
+from orthosis_sim.dictionary import (
+    ABORT_DEVICE_STATE,
+    ABORT_INVALID_VALUE,
+    ControllerDictionary,
+    DriveDictionary,
+)
+from orthosis_sim.faults import FaultInjector
+from orthosis_sim.nodes import DRIVE_NODE_IDS, BusNodes
+from orthosis_sim.pdo import WIRE_RANGE, PdoEncoder, to_counts
+from orthosis_sim.supervision import ConsumerEvent, DriveFault, HeartbeatConsumer
+
+logger = logging.getLogger(__name__)
+
+BUS_LEG = {"right": RIGHT, "left": LEFT}
+HEARTBEAT_CONSUMER_CYCLES = round(lay.HEARTBEAT_PRODUCER_MS * lay.HEARTBEAT_CONSUMER_FACTOR)
+"""The controller's consumer heartbeat time for the bridge (0x1016), in 1 ms cycles."""
+SATURATION_EMCY_TICKS = 200
+"""A pulley at τ_lim for this many consecutive ticks (200 ms) raises EMCY 0xFF01, once per episode."""
+TPDO3_PERIOD_CYCLES = lay.CONTROLLER_TPDO3.period_ms
+TPDO4_PERIOD_CYCLES = lay.CONTROLLER_TPDO4.period_ms
+TPDO4_INHIBIT_CYCLES = 10
+"""CiA 301 inhibit time of TPDO4 (0x1803 sub 3 = 100 × 100 µs)."""
+# CiA 301 0x1001 error register bits.
+ERROR_GENERIC = 0x01
+ERROR_TEMPERATURE = 0x08
+ERROR_COMMUNICATION = 0x10
+ERROR_MANUFACTURER = 0x80
+
+
+def _frame(cob_id: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, check=False)
+
+
+class _Bus:
+    """Per-bus state: nodes, encoders, what was last sent, the latest counts for SDO reads."""
+
+    def __init__(self, name: str, nodes: BusNodes) -> None:
+        self.name = name
+        self.leg = BUS_LEG[name]
+        self.nodes = nodes
+        self.network = nodes.network
+        self.consumer = HeartbeatConsumer(HEARTBEAT_CONSUMER_CYCLES)
+        self.network.subscribe(lay.HEARTBEAT_BASE + lay.BRIDGE_NODE_ID, self.consumer.on_heartbeat)
+        self.drive_faults = {node_id: DriveFault() for node_id in DRIVE_NODE_IDS}
+        self.tpdo1 = PdoEncoder(lay.CONTROLLER_TPDO1)
+        self.tpdo2 = PdoEncoder(lay.CONTROLLER_TPDO2)
+        self.tpdo3 = PdoEncoder(lay.CONTROLLER_TPDO3)
+        self.tpdo4 = PdoEncoder(lay.CONTROLLER_TPDO4)
+        self.torque = PdoEncoder(lay.TORQUE_RPDO)
+        self.drive_tpdo = {
+            lay.DRIVE_A_NODE_ID: PdoEncoder(lay.DRIVE_A_TPDO),
+            lay.DRIVE_B_NODE_ID: PdoEncoder(lay.DRIVE_B_TPDO),
+        }
+        leg = self.leg
+        self.cols1 = tuple(leg_column(leg, f.name) for f in lay.CONTROLLER_TPDO1.fields)
+        self.cols2 = tuple(leg_column(leg, f.name) for f in lay.CONTROLLER_TPDO2.fields)
+        self.pulley_cols = {
+            lay.DRIVE_A_NODE_ID: tuple(
+                leg_column(leg, f"pulley_a_{q}") for q in ("angle_rad", "torque_nm", "velocity_rad_s")
+            ),
+            lay.DRIVE_B_NODE_ID: tuple(
+                leg_column(leg, f"pulley_b_{q}") for q in ("angle_rad", "torque_nm", "velocity_rad_s")
+            ),
+        }
+        self.last_stance_flags = -1
+        self.last_tpdo4: tuple[int, ...] = ()
+        self.last_tpdo4_cycle = -TPDO4_INHIBIT_CYCLES
+        self.counts: dict[str, tuple[int, ...]] = {}
+        self.drive_values: dict[int, dict[int, int]] = {n: {} for n in DRIVE_NODE_IDS}
+
+
+class SimulatedDevice:
+    """The simulated COWALK-Mobile 2 as its CANopen nodes on one bus per leg.
+
+    Build it on python-can handles (``virtual`` in-process), then drive it with ``cycle()`` /
+    ``run_cycles(n)`` (lock-step, deterministic) or ``orthosis_sim.realtime.RealtimeRunner`` (1 kHz wall
+    clock). Listeners on other handles of the same channels see exactly what a bridge on the real buses sees.
+
+    Attributes:
+        orthosis: the simulated plant, DSP and wearer.
+        faults: the fault injection API.
+        cycle_count: control cycles run so far (= simulated time in ms).
+        stride_count: right heel strikes the DSP detected.
+    """
+
+    BUS_NAMES: ClassVar[tuple[str, ...]] = tuple(b.name for b in lay.BUSES)
+
+    def __init__(self, orthosis_config: SimulationConfig | None, buses: Mapping[str, can.BusABC]) -> None:
+        """Build the nodes on each bus.
+
+        Args:
+            orthosis_config: the simulated session (None: the paper's experiment).
+            buses: bus name (``right``, ``left``; one or both) → the device's python-can handle on it.
+
+        Raises:
+            KeyError: a bus name that is not ``right`` or ``left``.
+        """
+        unknown = set(buses) - set(self.BUS_NAMES)
+        if unknown or not buses:
+            raise KeyError(f"buses must be a non-empty subset of {self.BUS_NAMES}, got {sorted(buses)}")
+        self.orthosis = SimulatedOrthosis(orthosis_config)
+        names = tuple(n for n in self.BUS_NAMES if n in buses)
+        self.faults = FaultInjector(names)
+        self._buses: list[_Bus] = []
+        for name in names:
+            nodes = BusNodes(name, buses[name], self.faults.buses[name])
+            ControllerDictionary(name, nodes.controller, self)
+            for drive in nodes.drives.values():
+                DriveDictionary(name, drive, self)
+            self._buses.append(_Bus(name, nodes))
+        self._by_name = {b.name: b for b in self._buses}
+        self._owned_buses: list[can.BusABC] = []
+        self.cycle_count = 0
+        self.stride_count = 0
+        self._latest: list[float] = [0.0] * len(COLUMN_INDEX)
+        self._applied: tuple[int, ...] = ()
+        self._link_lost = False
+        self._stop_at_stride_end = False
+        self._fall_reported = False
+        self._saturation_reported = False
+        self._i_phase = COLUMN_INDEX["gait_phase"]
+        self._i_torso = (COLUMN_INDEX["torso_angle_rad"], COLUMN_INDEX["torso_rate_rad_s"])
+        self._i_stance = (leg_column(RIGHT, "stance"), leg_column(LEFT, "stance"))
+        self._update_applied()
+
+    @classmethod
+    def on_virtual_buses(
+        cls, channel_prefix: str, orthosis_config: SimulationConfig | None = None
+    ) -> SimulatedDevice:
+        """A device on python-can ``virtual`` channels ``<prefix>-right`` and ``<prefix>-left``.
+
+        ``close()`` shuts the handles down. Open listeners with ``can.Bus(interface="virtual",
+        channel=device.channel_of("right"))``.
+        """
+        buses = {
+            name: can.Bus(interface="virtual", channel=f"{channel_prefix}-{name}") for name in cls.BUS_NAMES
+        }
+        device = cls(orthosis_config, buses)
+        device._owned_buses = list(buses.values())
+        return device
+
+    def channel_of(self, bus: str) -> str:
+        """The python-can channel of a bus (the ``virtual`` channel name for virtual handles)."""
+        handle = self._by_name[bus].network.handle
+        return str(getattr(handle, "channel_id", handle.channel_info))
+
+    @property
+    def bus_names(self) -> tuple[str, ...]:
+        """The buses this device is on, right first."""
+        return tuple(self._by_name)
+
+    def heartbeat_consumer(self, bus: str) -> HeartbeatConsumer:
+        """The controller's consumer of the bridge's heartbeat on one bus (0x1016)."""
+        return self._by_name[bus].consumer
+
+    def nodes(self, bus: str) -> BusNodes:
+        """The canopen nodes of one bus."""
+        return self._by_name[bus].nodes
+
+    def close(self) -> None:
+        """Shut down the bus handles this device opened itself (``on_virtual_buses``)."""
+        for handle in self._owned_buses:
+            handle.shutdown()
+        self._owned_buses = []
+
+    # --- the control cycle ---------------------------------------------------------------------
+
+    def run_cycles(self, n: int) -> None:
+        """Run ``n`` control cycles back to back (lock-step; 1 ms of simulated time each)."""
+        for _ in range(n):
+            self.cycle()
+
+    def cycle(self) -> None:
+        """One 1 ms control period: read, supervise, SYNC, tick, publish."""
+        k = self.cycle_count
+        for bus in self._buses:
+            bus.network.poll()
+        if k == 0:
+            for bus in self._buses:
+                bus.nodes.boot()
+        self._supervise(k)
+        sync = bytes(((k % lay.SYNC_COUNTER_OVERFLOW) + 1,))
+        for bus in self._buses:
+            bus.network.send_frame(_frame(lay.SYNC_COB_ID, sync))
+        block = self.orthosis.run(1)
+        self._latest = block.samples[0].tolist()
+        self._after_tick(block.heel_strikes.tolist())
+        for bus in self._buses:
+            self._publish(bus, k)
+        self.cycle_count = k + 1
+
+    def _supervise(self, k: int) -> None:
+        for bus in self._buses:
+            event = bus.consumer.update(k)
+            if event is ConsumerEvent.LOST:
+                logger.warning("bus %s: bridge heartbeat lost at cycle %s", bus.name, k)
+                bus.nodes.controller.emcy.send(lay.EMCY_HEARTBEAT_LOST, self.error_register(bus.name, 1))
+            elif event is ConsumerEvent.RECOVERED:
+                logger.info("bus %s: bridge heartbeat back at cycle %s", bus.name, k)
+                bus.nodes.controller.emcy.reset(self.error_register(bus.name, 1))
+            for node in bus.nodes.nodes:
+                if node.nmt.state == "INITIALISING" and k > 0:
+                    # CiA 301: after a reset the node boots and enters pre-operational by itself.
+                    bus.network.send_message(lay.HEARTBEAT_BASE + node.node_id, b"\x00")
+                    node.nmt.state = "PRE-OPERATIONAL"
+        lost = any(b.consumer.lost for b in self._buses)
+        if lost and not self._link_lost:
+            self._stop_at_stride_end = self.orthosis.applied_settings().walking
+        elif not lost and self._link_lost:
+            self._stop_at_stride_end = False
+        self._link_lost = lost
+
+    def _after_tick(self, strikes: list[list[float]]) -> None:
+        for _, leg in strikes:
+            if int(leg) == RIGHT:
+                self.stride_count += 1
+                if self._stop_at_stride_end:
+                    self._stop_at_stride_end = False
+                    self.orthosis.set_walking(False)
+                    logger.warning(
+                        "bridge lost: stride %s finished, ramping down to standing", self.stride_count
+                    )
+        orthosis = self.orthosis
+        if orthosis.fallen and not self._fall_reported:
+            self._fall_reported = True
+            logger.warning("wearer fell at cycle %s", self.cycle_count)
+            self._emcy_all(lay.EMCY_FALL_DETECTED)
+        saturated = orthosis.saturated_ticks
+        if saturated >= SATURATION_EMCY_TICKS and not self._saturation_reported:
+            self._saturation_reported = True
+            self._emcy_all(lay.EMCY_TORQUE_SATURATION)
+        elif saturated == 0:
+            self._saturation_reported = False
+        for bus in self._buses:
+            for node_id, fault in bus.drive_faults.items():
+                if fault.update(self.faults.is_over_temperature(bus.name, node_id)):
+                    logger.warning("bus %s drive %s: over-temperature fault", bus.name, node_id)
+                    bus.nodes.drives[node_id].emcy.send(
+                        lay.EMCY_DRIVE_OVER_TEMPERATURE, self.error_register(bus.name, node_id)
+                    )
+                # The plant feels the drive's torque ramp (CiA 402 fault reaction), not just the wire.
+                orthosis.set_pulley_torque_scale(
+                    LEGS.index(bus.name), DRIVE_NODE_IDS.index(node_id), fault.torque_factor
+                )
+        self._update_applied()
+
+    def _emcy_all(self, code: int) -> None:
+        for bus in self._buses:
+            bus.nodes.controller.emcy.send(code, self.error_register(bus.name, lay.CONTROLLER_NODE_ID))
+
+    def _update_applied(self) -> None:
+        a = self.orthosis.applied_settings()
+        values = (a.assistance_right, a.assistance_left, a.gait_period_s, float(a.walking), a.amplitude_scale)
+        self._applied = self._buses[0].tpdo4.counts(values)
+
+    def _gait_state(self) -> int:
+        row = self._latest
+        state = (lay.STATE_STANCE_RIGHT if row[self._i_stance[0]] > 0.5 else 0) | (
+            lay.STATE_STANCE_LEFT if row[self._i_stance[1]] > 0.5 else 0
+        )
+        if self._applied[3]:
+            state |= lay.STATE_WALKING
+        if self._fault_code():
+            state |= lay.STATE_FAULT
+        if self.orthosis.fallen:
+            state |= lay.STATE_FALLEN
+        return state
+
+    def _publish(self, bus: _Bus, k: int) -> None:
+        row = self._latest
+        send = bus.network.send_frame
+        controller_on = bus.nodes.controller.nmt.state == "OPERATIONAL"
+        torques = []
+        for node_id in DRIVE_NODE_IDS:
+            i_angle, i_torque, _ = bus.pulley_cols[node_id]
+            fault = bus.drive_faults[node_id]
+            torque = row[i_torque]  # the simulator already applies the drive's torque factor
+            torques.append(torque)
+            counts = bus.drive_tpdo[node_id].counts((row[i_angle], torque, fault.statusword))
+            bus.drive_values[node_id] = {0x6064: counts[0], 0x6077: counts[1], 0x6041: counts[2]}
+        if controller_on:
+            counts = bus.torque.counts(torques)
+            bus.counts["torque"] = counts
+            send(_frame(bus.torque.cob_id, bus.torque.pack_counts(counts)))
+        for node_id in DRIVE_NODE_IDS:
+            if bus.nodes.drives[node_id].nmt.state == "OPERATIONAL":
+                v = bus.drive_values[node_id]
+                enc = bus.drive_tpdo[node_id]
+                send(_frame(enc.cob_id, enc.pack_counts((v[0x6064], v[0x6077], v[0x6041]))))
+        if controller_on:
+            self._publish_controller(bus, k, row)
+        for node in bus.nodes.nodes:
+            period = node.nmt.heartbeat_time_ms
+            if period and k and k % period == 0:
+                send(_frame(lay.HEARTBEAT_BASE + node.node_id, bytes((node.nmt.state_code,))))
+
+    def _publish_controller(self, bus: _Bus, k: int, row: list[float]) -> None:
+        send = bus.network.send_frame
+        for enc, cols, key in ((bus.tpdo1, bus.cols1, "tpdo1"), (bus.tpdo2, bus.cols2, "tpdo2")):
+            counts = enc.counts([row[c] for c in cols])
+            bus.counts[key] = counts
+            send(_frame(enc.cob_id, enc.pack_counts(counts)))
+        state = self._gait_state()
+        flags = state & (lay.STATE_STANCE_RIGHT | lay.STATE_STANCE_LEFT)
+        if k % TPDO3_PERIOD_CYCLES == 0 or flags != bus.last_stance_flags:
+            bus.last_stance_flags = flags
+            phase = row[self._i_phase] % 1.0
+            values = (row[self._i_torso[0]], row[self._i_torso[1]], phase, state, self.stride_count % 256)
+            counts = bus.tpdo3.counts(values)
+            bus.counts["tpdo3"] = counts
+            send(_frame(bus.tpdo3.cob_id, bus.tpdo3.pack_counts(counts)))
+        applied = self._applied
+        due = k % TPDO4_PERIOD_CYCLES == 0
+        changed = applied != bus.last_tpdo4 and k - bus.last_tpdo4_cycle >= TPDO4_INHIBIT_CYCLES
+        if due or changed:
+            bus.last_tpdo4 = applied
+            bus.last_tpdo4_cycle = k
+            send(_frame(bus.tpdo4.cob_id, bus.tpdo4.pack_counts(applied)))
+
+    # --- what the SDO servers read and write (orthosis_sim.dictionary.DeviceObjects) -------------
+
+    def _fault_code(self) -> int:
+        if self.orthosis.fallen:
+            return lay.EMCY_FALL_DETECTED
+        if any(f.faulted for b in self._buses for f in b.drive_faults.values()):
+            return lay.EMCY_DRIVE_OVER_TEMPERATURE
+        if self._link_lost:
+            return lay.EMCY_HEARTBEAT_LOST
+        if self._saturation_reported:
+            return lay.EMCY_TORQUE_SATURATION
+        return 0
+
+    def _refuse_while_link_lost(self) -> None:
+        if self._link_lost:
+            raise SdoAbortedError(ABORT_DEVICE_STATE)
+
+    def request_assistance(self, leg: int, permille: int) -> None:
+        """0x2000: request an assistance level (0 right, 1 left) in per mille; the DSP ramps to it.
+
+        Raises:
+            SdoAbortedError: 0x08000022 while the bridge's heartbeat is lost.
+        """
+        self._refuse_while_link_lost()
+        try:
+            self.orthosis.set_assistance(leg, permille * lay.PERMILLE)
+        except SettingRangeError as exc:
+            raise SdoAbortedError(ABORT_INVALID_VALUE) from exc
+        logger.info("assistance %s requested: %s per mille", ("right", "left")[leg], permille)
+
+    def request_gait_period(self, period_ms: int) -> None:
+        """0x2001: request a gait period in ms (applies at the next heel strike).
+
+        Raises:
+            SdoAbortedError: 0x08000022 while the bridge's heartbeat is lost.
+        """
+        self._refuse_while_link_lost()
+        try:
+            self.orthosis.set_gait_period(period_ms * 1e-3)
+        except SettingRangeError as exc:
+            raise SdoAbortedError(ABORT_INVALID_VALUE) from exc
+        logger.info("gait period requested: %s ms", period_ms)
+
+    def request_walking(self, walking: bool) -> None:
+        """0x2002: start walking, or stop (always accepted: STOP is always reachable).
+
+        Raises:
+            SdoAbortedError: 0x08000022 for walk = 1 while the link is lost or a fault is latched.
+        """
+        if walking and (self._link_lost or self.orthosis.fallen or self._drive_faulted()):
+            raise SdoAbortedError(ABORT_DEVICE_STATE)
+        self.orthosis.set_walking(walking)
+        self._stop_at_stride_end = False if not walking else self._stop_at_stride_end
+        self._update_applied()
+        logger.info("walking requested: %s", walking)
+
+    def _drive_faulted(self) -> bool:
+        return any(f.faulted for b in self._buses for f in b.drive_faults.values())
+
+    def request_fault_reset(self) -> None:
+        """0x2003 = 1: reset the drives' latched faults, once every cause is gone.
+
+        Raises:
+            SdoAbortedError: 0x08000022 after a fall (a new session is needed) or while an
+                over-temperature is still present (then nothing is reset).
+        """
+        if self.orthosis.fallen:
+            raise SdoAbortedError(ABORT_DEVICE_STATE)
+        faulted = [(b, n) for b in self._buses for n, f in b.drive_faults.items() if f.faulted]
+        if any(self.faults.is_over_temperature(b.name, n) for b, n in faulted):
+            raise SdoAbortedError(ABORT_DEVICE_STATE)
+        for bus, node_id in faulted:
+            bus.drive_faults[node_id].reset()
+            bus.nodes.drives[node_id].emcy.reset(self.error_register(bus.name, node_id))
+        logger.info("fault reset: %s drive(s) re-enabled", len(faulted))
+
+    def applied_counts(self) -> tuple[int, ...]:
+        """0x2010 sub 1..5 (= TPDO4) as wire counts."""
+        return self._applied
+
+    def device_state_counts(self) -> tuple[int, int]:
+        """0x2020: (the most severe active fault's EMCY code or 0, fallen 0/1)."""
+        return self._fault_code(), int(self.orthosis.fallen)
+
+    def error_register(self, bus: str, node_id: int) -> int:
+        """CiA 301 0x1001 of a node."""
+        b = self._by_name[bus]
+        if node_id == lay.CONTROLLER_NODE_ID:
+            register = ERROR_COMMUNICATION if b.consumer.lost else 0
+            if self.orthosis.fallen or self._saturation_reported:
+                register |= ERROR_MANUFACTURER
+        else:
+            register = ERROR_TEMPERATURE if b.drive_faults[node_id].faulted else 0
+        return register | ERROR_GENERIC if register else 0
+
+    def process_counts(self, bus: str, index: int, subindex: int) -> int | None:
+        """The latest wire count of a controller process-data object (0x2100-0x2106)."""
+        b = self._by_name[bus]
+        for key, layout in (
+            ("tpdo1", lay.CONTROLLER_TPDO1),
+            ("tpdo2", lay.CONTROLLER_TPDO2),
+            ("tpdo3", lay.CONTROLLER_TPDO3),
+        ):
+            for pos, f in enumerate(layout.fields):
+                if (f.index, f.subindex) == (index, subindex):
+                    return b.counts.get(key, (0,) * len(layout.fields))[pos]
+        if index == 0x2106 and subindex in (1, 2):
+            return b.counts.get("torque", (0, 0))[subindex - 1]
+        return None
+
+    def drive_counts(self, bus: str, node_id: int, index: int) -> int:
+        """A drive object's latest value: 0x6041, 0x6064 and 0x6077 as sent, 0x6071 as commanded,
+        0x606C in encoder counts/s."""
+        b = self._by_name[bus]
+        if index == 0x606C:
+            velocity = self._latest[b.pulley_cols[node_id][2]]
+            return to_counts(velocity, lay.PULLEY_RAD_PER_COUNT, *WIRE_RANGE["i"])
+        if index == 0x6071:
+            return b.counts.get("torque", (0, 0))[DRIVE_NODE_IDS.index(node_id)]
+        return b.drive_values[node_id].get(index, 0)

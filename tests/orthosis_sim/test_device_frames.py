@@ -1,0 +1,141 @@
+"""Lock-step traffic of the simulated device on virtual buses: counts, ids, DLCs, schedules, values."""
+
+from __future__ import annotations
+
+import collections
+
+import can
+import numpy as np
+from conftest import Listen
+from sim_helpers import drain
+
+from cowalk import can_layout as lay
+from cowalk.simulator.orthosis import SimulatedOrthosis
+from cowalk.simulator.telemetry import LEFT, RIGHT, leg_column
+from orthosis_sim import SimulatedDevice
+from orthosis_sim.pdo import decode
+
+N_CYCLES = 1000
+ONE_KHZ = (lay.TORQUE_RPDO, lay.DRIVE_A_TPDO, lay.DRIVE_B_TPDO, lay.CONTROLLER_TPDO1, lay.CONTROLLER_TPDO2)
+
+
+def split_by_sync(frames: list[can.Message]) -> list[list[can.Message]]:
+    """Frames grouped per cycle: a group ends before the next cycle's SYNC (boot-up is in cycle 0)."""
+    cycles: list[list[can.Message]] = [[]]
+    synced = False
+    for msg in frames:
+        if msg.arbitration_id == lay.SYNC_COB_ID:
+            if synced:
+                cycles.append([])
+            synced = True
+        cycles[-1].append(msg)
+    return cycles
+
+
+def test_every_cycle_carries_one_sync_with_a_counter_wrapping_from_240_to_1(
+    device: SimulatedDevice, listen: Listen
+) -> None:
+    right, left = listen("right"), listen("left")
+    device.run_cycles(N_CYCLES)
+    expected = [k % lay.SYNC_COUNTER_OVERFLOW + 1 for k in range(N_CYCLES)]
+    for handle in (right, left):
+        syncs = [m for m in drain(handle) if m.arbitration_id == lay.SYNC_COB_ID]
+        assert [m.data[0] for m in syncs] == expected
+        assert all(m.dlc == 1 for m in syncs)
+
+
+def test_each_1khz_pdo_comes_exactly_once_per_cycle_with_its_layout_dlc(
+    device: SimulatedDevice, listen: Listen
+) -> None:
+    handles = {"right": listen("right"), "left": listen("left")}
+    device.run_cycles(N_CYCLES)
+    for handle in handles.values():
+        frames = drain(handle)
+        counts = collections.Counter(m.arbitration_id for m in frames)
+        for layout in ONE_KHZ:
+            assert counts[layout.cob_id] == N_CYCLES, layout.name
+            assert {m.dlc for m in frames if m.arbitration_id == layout.cob_id} == {layout.dlc}
+        assert all(len(cycle) >= 1 + len(ONE_KHZ) for cycle in split_by_sync(frames))
+
+
+def test_gait_state_goes_every_10_ms_and_at_once_on_a_stance_change(
+    device: SimulatedDevice, listen: Listen
+) -> None:
+    handle = listen("right")
+    device.run_cycles(3 * N_CYCLES)
+    twin = SimulatedOrthosis().run(3 * N_CYCLES)
+    stance = twin.samples[:, [leg_column(RIGHT, "stance"), leg_column(LEFT, "stance")]] > 0.5
+    flags = stance[:, 0] * lay.STATE_STANCE_RIGHT + stance[:, 1] * lay.STATE_STANCE_LEFT
+    changed = np.concatenate([[True], flags[1:] != flags[:-1]])
+    expected_cycles = [k for k in range(3 * N_CYCLES) if k % 10 == 0 or changed[k]]
+    assert np.count_nonzero(changed[1:]) >= 4  # the run holds stance changes
+    cycles = split_by_sync(drain(handle))
+    seen = [
+        k
+        for k, cycle in enumerate(cycles)
+        if any(m.arbitration_id == lay.CONTROLLER_TPDO3.cob_id for m in cycle)
+    ]
+    assert seen == expected_cycles
+    for k in seen:
+        (msg,) = [m for m in cycles[k] if m.arbitration_id == lay.CONTROLLER_TPDO3.cob_id]
+        state = decode(lay.CONTROLLER_TPDO3, bytes(msg.data))[3]
+        assert int(state) & 0x03 == flags[k]
+
+
+def test_heartbeats_come_every_100_ms_of_simulated_time_after_the_boot_up(
+    device: SimulatedDevice, listen: Listen
+) -> None:
+    handle = listen("left")
+    device.run_cycles(N_CYCLES)
+    cycles = split_by_sync(drain(handle))
+    boot = [m for m in cycles[0] if m.arbitration_id in (0x701, 0x702, 0x703) and m.data[0] == 0]
+    assert len(boot) == 3
+    for node_id in (1, 2, 3):
+        beats = [
+            k
+            for k, cycle in enumerate(cycles)
+            for m in cycle
+            if m.arbitration_id == lay.HEARTBEAT_BASE + node_id and m.data[0] == 0x05
+        ]
+        assert beats == list(range(100, N_CYCLES, 100))
+
+
+def test_decoded_pdos_match_the_simulator_telemetry_within_the_wire_resolution(
+    device: SimulatedDevice, listen: Listen
+) -> None:
+    handle = listen("left")
+    device.run_cycles(N_CYCLES)
+    twin = SimulatedOrthosis().run(N_CYCLES)
+    frames = drain(handle)
+    for layout in (lay.CONTROLLER_TPDO1, lay.CONTROLLER_TPDO2, lay.DRIVE_A_TPDO, lay.DRIVE_B_TPDO):
+        wire = np.array([decode(layout, bytes(m.data)) for m in frames if m.arbitration_id == layout.cob_id])
+        for j, field in enumerate(layout.fields):
+            if field.scale == 0.0:
+                assert set(wire[:, j]) == {0x0027}  # statusword: operation enabled (CiA 402)
+                continue
+            truth = twin.samples[:, leg_column(LEFT, field.name)]
+            assert np.max(np.abs(wire[:, j] - truth)) <= 0.5 * field.scale * (1 + 1e-9), field.name
+    torques = np.array([decode(lay.TORQUE_RPDO, bytes(m.data)) for m in frames if m.arbitration_id == 0x201])
+    for j, pulley in enumerate(("a", "b")):
+        truth = twin.samples[:, leg_column(LEFT, f"pulley_{pulley}_torque_nm")]
+        assert np.max(np.abs(torques[:, j] - truth)) <= 0.5 * lay.PULLEY_NM_PER_PERMILLE * (1 + 1e-9)
+
+
+def test_applied_settings_go_every_100_ms_and_at_once_when_walking_stops(
+    device: SimulatedDevice, listen: Listen
+) -> None:
+    handle = listen("right")
+    device.run_cycles(250)
+    device.request_walking(False)
+    device.run_cycles(50)
+    cycles = split_by_sync(drain(handle))
+    sent = {
+        k: decode(lay.CONTROLLER_TPDO4, bytes(m.data))
+        for k, cycle in enumerate(cycles)
+        for m in cycle
+        if m.arbitration_id == lay.CONTROLLER_TPDO4.cob_id
+    }
+    assert [k for k in sent if k < 250] == [0, 100, 200]
+    after = [k for k in sent if k >= 250]
+    assert after[0] == 250  # the change goes out in the next cycle, not at the next 100 ms
+    assert sent[250][3] == 0.0 and sent[200][3] == 1.0

@@ -1,0 +1,439 @@
+"""Generate the CiA 306 EDS files of the orthosis' nodes from ``cowalk.can_layout``.
+
+Two device kinds: the DSP controller (``cowalk_controller.eds``, node 1 on each leg's bus) and the CiA 402
+drive (``cowalk_drive.eds``, nodes 2 and 3). The output is deterministic (no dates), so ``--check`` can
+fail when the committed files are stale::
+
+    uv run python tools/generate_eds.py           # write cowalk/data/eds/*.eds
+    uv run python tools/generate_eds.py --check   # exit 1 if they differ from what the layout gives
+
+Decisions (repeated in each file's [Comments]):
+
+- The torque command is the controller's TPDO5 (0x1804/0x1A04) on ``TORQUE_RPDO_COB_ID``, mapping the
+  controller's own objects 0x2106 sub 1/2; each drive receives it as its RPDO1.
+- One drive EDS for both pulleys. Its RPDO1 mapping is drive A's ``[0x6071, dummy 0x0003]``; drive B
+  (node 3) is configured to ``[dummy 0x0003, 0x6071]`` at boot by the NMT master, as a CiA 301 configuration
+  manager would (``drive_rpdo_mapping`` below gives both).
+- PDO parameters are static (``ro``): the device transmits exactly the layout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from cowalk import can_layout as lay
+
+EDS_DIR = Path(__file__).resolve().parent.parent / "cowalk" / "data" / "eds"
+CONTROLLER_EDS = "cowalk_controller.eds"
+DRIVE_EDS = "cowalk_drive.eds"
+
+# CiA 301 data types (Table 44).
+INTEGER8 = 0x0002
+INTEGER16 = 0x0003
+INTEGER32 = 0x0004
+UNSIGNED8 = 0x0005
+UNSIGNED16 = 0x0006
+UNSIGNED32 = 0x0007
+DATA_TYPE_OF_CODE = {
+    "b": INTEGER8,
+    "h": INTEGER16,
+    "i": INTEGER32,
+    "B": UNSIGNED8,
+    "H": UNSIGNED16,
+    "I": UNSIGNED32,
+}
+VAR, ARRAY, RECORD = 0x7, 0x8, 0x9
+BAUD_RATES_KBIT_S = (10, 20, 50, 125, 250, 500, 800, 1000)
+
+# CiA 301 §7.2.2.2: transmission type 1 = synchronous every SYNC; 254 = event-driven (manufacturer).
+TRANSMISSION_SYNC = 1
+TRANSMISSION_EVENT = 254
+INHIBIT_100US_TPDO4 = 100
+"""TPDO4 (applied settings) goes at most every 10 ms while an assistance ramp changes it (100 µs units)."""
+SYNC_PRODUCER_BIT = 0x4000_0000
+"""CiA 301 0x1005 bit 30: this node generates SYNC."""
+CYCLE_PERIOD_US = 1_000_000 // lay.CYCLE_HZ
+HEARTBEAT_CONSUMER_MS = round(lay.HEARTBEAT_PRODUCER_MS * lay.HEARTBEAT_CONSUMER_FACTOR)
+DEVICE_TYPE_CONTROLLER = 0x0000_0000
+"""No standard profile."""
+DEVICE_TYPE_DRIVE = 0x0002_0192
+"""CiA 402 (0x192), servo drive (0x02)."""
+VENDOR_ID = 0x0000_0000
+"""Not a registered CiA vendor id: the nodes are a project simulation of the device."""
+PRODUCT_CODE_CONTROLLER = 1
+PRODUCT_CODE_DRIVE = 2
+REVISION = 0x0001_0000
+MODE_CYCLIC_SYNC_TORQUE = 10
+"""CiA 402 0x6060: cyclic synchronous torque mode."""
+TARGET_TORQUE_OBJECT = 0x2106
+"""The controller's pulley target torques (sub 1 pulley A, sub 2 pulley B), mapped into its TPDO5."""
+TORQUE_TPDO_NUMBER = 5
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One variable (a VAR, or one sub-index of an ARRAY/RECORD)."""
+
+    name: str
+    data_type: int
+    access: str
+    default: str
+    pdo_mapping: bool = False
+    low: int | None = None
+    high: int | None = None
+
+
+@dataclass(frozen=True)
+class Obj:
+    """One object of the dictionary; a VAR has exactly one entry, records list sub 1..n."""
+
+    index: int
+    name: str
+    kind: int
+    entries: tuple[Entry, ...]
+
+
+def var(index: int, entry: Entry) -> Obj:
+    """A VAR object."""
+    return Obj(index, entry.name, VAR, (entry,))
+
+
+def record(index: int, name: str, entries: Sequence[Entry], kind: int = RECORD) -> Obj:
+    """A RECORD (or ARRAY) with sub 0 = number of entries."""
+    return Obj(index, name, kind, tuple(entries))
+
+
+def ro(name: str, data_type: int, default: int | str = 0, pdo: bool = False) -> Entry:
+    """A read-only entry."""
+    return Entry(name, data_type, "ro", str(default), pdo)
+
+
+def rw(
+    name: str, data_type: int, default: int | str = 0, low: int | None = None, high: int | None = None
+) -> Entry:
+    """A read-write entry."""
+    return Entry(name, data_type, "rw", str(default), False, low, high)
+
+
+def mapping_value(index: int, subindex: int, size_bytes: int) -> int:
+    """CiA 301 PDO mapping entry: index (16 bit), sub-index (8 bit), length in bits (8 bit)."""
+    return (index << 16) | (subindex << 8) | (8 * size_bytes)
+
+
+def drive_rpdo_mapping(node_id: int) -> tuple[int, int]:
+    """The drive's RPDO1 mapping entries: its own 0x6071 where its bytes are, a dummy for the other's."""
+    own = mapping_value(0x6071, 0, 2)
+    dummy = mapping_value(lay.DUMMY_INTEGER16, 0, 2)
+    return (own, dummy) if node_id == lay.DRIVE_A_NODE_ID else (dummy, own)
+
+
+def pdo_communication(
+    index: int, cob_id: str, transmission: int, event_timer_ms: int = 0, inhibit_100us: int = 0
+) -> Obj:
+    """A PDO communication parameter record (CiA 301 0x1400/0x1800)."""
+    return record(
+        index,
+        "PDO communication parameter",
+        [
+            ro("COB-ID used by PDO", UNSIGNED32, cob_id),
+            ro("Transmission type", UNSIGNED8, transmission),
+            ro("Inhibit time", UNSIGNED16, inhibit_100us),
+            ro("Compatibility entry", UNSIGNED8, 0),
+            ro("Event timer", UNSIGNED16, event_timer_ms),
+        ],
+    )
+
+
+def pdo_mapping(index: int, values: Iterable[int]) -> Obj:
+    """A PDO mapping parameter record (CiA 301 0x1600/0x1A00)."""
+    entries = [ro(f"Mapped object {i}", UNSIGNED32, f"0x{v:08X}") for i, v in enumerate(values, start=1)]
+    return record(index, "PDO mapping parameter", entries)
+
+
+def layout_mapping(layout: lay.PdoLayout) -> list[int]:
+    """The mapping entries of a layout, as the producer maps them."""
+    return [mapping_value(f.index, f.subindex, f.size) for f in layout.fields]
+
+
+def identity(product_code: int) -> Obj:
+    """0x1018 identity object."""
+    return record(
+        0x1018,
+        "Identity object",
+        [
+            ro("Vendor-ID", UNSIGNED32, f"0x{VENDOR_ID:08X}"),
+            ro("Product code", UNSIGNED32, product_code),
+            ro("Revision number", UNSIGNED32, f"0x{REVISION:08X}"),
+            ro("Serial number", UNSIGNED32, 0),
+        ],
+    )
+
+
+def heartbeat_objects(consumed_node: int) -> list[Obj]:
+    """0x1016 consumer heartbeat (node id << 16 | time ms) and 0x1017 producer heartbeat."""
+    consumer = (consumed_node << 16) | HEARTBEAT_CONSUMER_MS
+    return [
+        record(
+            0x1016,
+            "Consumer heartbeat time",
+            [ro("Consumer heartbeat time", UNSIGNED32, f"0x{consumer:08X}")],
+            ARRAY,
+        ),
+        var(0x1017, rw("Producer heartbeat time", UNSIGNED16, lay.HEARTBEAT_PRODUCER_MS)),
+    ]
+
+
+def process_data_objects() -> list[Obj]:
+    """0x2100-0x2106: the controller's mapped process data, named and typed from the layout."""
+    fields: dict[int, list[lay.PdoField]] = {}
+    for layout in (lay.CONTROLLER_TPDO1, lay.CONTROLLER_TPDO2, lay.CONTROLLER_TPDO3):
+        for f in layout.fields:
+            fields.setdefault(f.index, []).append(f)
+    objs = []
+    for index, group in sorted(fields.items()):
+        group.sort(key=lambda f: f.subindex)
+        entries = [ro(f.name, DATA_TYPE_OF_CODE[f.code], 0, pdo=True) for f in group]
+        objs.append(record(index, "Process data " + "/".join(f.name for f in group), entries))
+    torques = [ro(f.name, DATA_TYPE_OF_CODE[f.code], 0, pdo=True) for f in lay.TORQUE_RPDO.fields]
+    objs.append(record(TARGET_TORQUE_OBJECT, "Pulley target torques (per mille of 0x6076)", torques))
+    return objs
+
+
+def controller_objects() -> list[Obj]:
+    """The controller's dictionary."""
+    objs = [
+        var(0x1000, ro("Device type", UNSIGNED32, f"0x{DEVICE_TYPE_CONTROLLER:08X}")),
+        var(0x1001, ro("Error register", UNSIGNED8, 0)),
+        var(0x1005, ro("COB-ID SYNC", UNSIGNED32, f"0x{SYNC_PRODUCER_BIT | lay.SYNC_COB_ID:08X}")),
+        var(0x1006, ro("Communication cycle period", UNSIGNED32, CYCLE_PERIOD_US)),
+        *heartbeat_objects(lay.BRIDGE_NODE_ID),
+        identity(PRODUCT_CODE_CONTROLLER),
+        var(0x1019, ro("Synchronous counter overflow value", UNSIGNED8, lay.SYNC_COUNTER_OVERFLOW)),
+    ]
+    tpdos = (lay.CONTROLLER_TPDO1, lay.CONTROLLER_TPDO2, lay.CONTROLLER_TPDO3, lay.CONTROLLER_TPDO4)
+    for layout in tpdos:
+        n = layout.pdo_number - 1
+        transmission = TRANSMISSION_EVENT if layout.event_driven else TRANSMISSION_SYNC
+        timer = layout.period_ms if layout.event_driven else 0
+        inhibit = INHIBIT_100US_TPDO4 if layout is lay.CONTROLLER_TPDO4 else 0
+        base = 0x180 + 0x100 * n
+        objs.append(pdo_communication(0x1800 + n, f"$NODEID+0x{base:X}", transmission, timer, inhibit))
+    n = TORQUE_TPDO_NUMBER - 1
+    objs.append(pdo_communication(0x1800 + n, f"0x{lay.TORQUE_RPDO_COB_ID:X}", TRANSMISSION_SYNC))
+    for layout in tpdos:
+        objs.append(pdo_mapping(0x1A00 + layout.pdo_number - 1, layout_mapping(layout)))
+    torque_map = [
+        mapping_value(TARGET_TORQUE_OBJECT, i, f.size) for i, f in enumerate(lay.TORQUE_RPDO.fields, 1)
+    ]
+    objs.append(pdo_mapping(0x1A00 + n, torque_map))
+    permille = lay.ASSISTANCE_MAX_PERMILLE
+    objs += [
+        record(
+            lay.OBJ_ASSISTANCE,
+            "Assistance request (per mille)",
+            [
+                rw("assistance_right", UNSIGNED16, permille, 0, permille),
+                rw("assistance_left", UNSIGNED16, permille, 0, permille),
+            ],
+        ),
+        var(
+            lay.OBJ_GAIT_PERIOD,
+            rw("Gait period request (ms)", UNSIGNED16, 1410, lay.GAIT_PERIOD_MIN_MS, lay.GAIT_PERIOD_MAX_MS),
+        ),
+        var(lay.OBJ_WALK, rw("Walk (0 stop, 1 walk)", UNSIGNED8, 1, 0, 1)),
+        var(lay.OBJ_FAULT_RESET, rw("Fault reset (write 1)", UNSIGNED8, 0)),
+        record(
+            lay.OBJ_APPLIED,
+            "Applied settings",
+            [ro(f.name, DATA_TYPE_OF_CODE[f.code], 0, pdo=True) for f in lay.CONTROLLER_TPDO4.fields],
+        ),
+        record(
+            lay.OBJ_DEVICE_STATE,
+            "Device state",
+            [ro("fault_code", UNSIGNED16, 0), ro("fallen", UNSIGNED8, 0)],
+        ),
+        *process_data_objects(),
+    ]
+    return objs
+
+
+def drive_objects() -> list[Obj]:
+    """The CiA 402 drive's dictionary (the subset the device uses)."""
+    tpdo = lay.DRIVE_A_TPDO
+    own, dummy = drive_rpdo_mapping(lay.DRIVE_A_NODE_ID)
+    return [
+        var(0x1000, ro("Device type", UNSIGNED32, f"0x{DEVICE_TYPE_DRIVE:08X}")),
+        var(0x1001, ro("Error register", UNSIGNED8, 0)),
+        *heartbeat_objects(lay.CONTROLLER_NODE_ID),
+        identity(PRODUCT_CODE_DRIVE),
+        pdo_communication(0x1400, f"0x{lay.TORQUE_RPDO_COB_ID:X}", TRANSMISSION_SYNC),
+        pdo_mapping(0x1600, (own, dummy)),
+        pdo_communication(0x1800, "$NODEID+0x180", TRANSMISSION_SYNC),
+        pdo_mapping(0x1A00, layout_mapping(tpdo)),
+        var(0x6040, rw("Controlword", UNSIGNED16, 0)),
+        var(0x6041, ro("Statusword", UNSIGNED16, 0, pdo=True)),
+        var(0x6060, rw("Modes of operation", INTEGER8, MODE_CYCLIC_SYNC_TORQUE)),
+        var(0x6061, ro("Modes of operation display", INTEGER8, MODE_CYCLIC_SYNC_TORQUE)),
+        var(0x6064, ro("Position actual value", INTEGER32, 0, pdo=True)),
+        var(0x606C, ro("Velocity actual value", INTEGER32, 0, pdo=True)),
+        var(0x6071, Entry("Target torque", INTEGER16, "rw", "0", True)),
+        var(0x6076, ro("Motor rated torque (mN·m)", UNSIGNED32, lay.MOTOR_RATED_TORQUE_MNM)),
+        var(0x6077, ro("Torque actual value", INTEGER16, 0, pdo=True)),
+    ]
+
+
+CONTROLLER_COMMENTS = (
+    "COWALK-Mobile 2 DSP controller, generated by tools/generate_eds.py from cowalk/can_layout.py.",
+    "One node per leg bus (node 1). SYNC producer at 1 ms with counter overflow 240.",
+    f"TPDO{TORQUE_TPDO_NUMBER} (0x1804/0x1A04) is the drives' torque RPDO on COB-ID 0x201 (objects 0x2106).",
+    "Settings by SDO: 0x2000 assistance (per mille), 0x2001 gait period (ms), 0x2002 walk, 0x2003 reset.",
+)
+DRIVE_COMMENTS = (
+    "CiA 402 pulley drive (nodes 2 and 3), generated by tools/generate_eds.py from cowalk/can_layout.py.",
+    "RPDO1 mapping shown is drive A's [0x6071, dummy 0x0003]. Drive B (node 3) is configured at boot",
+    "by the NMT master to [dummy 0x0003, 0x6071] (CiA 301 configuration of a static mapping).",
+)
+
+
+def render(
+    file_name: str, product: str, product_code: int, objs: Sequence[Obj], comments: Sequence[str]
+) -> str:
+    """The EDS text of one node kind."""
+    n_rx = sum(1 for o in objs if 0x1400 <= o.index < 0x1600)
+    n_tx = sum(1 for o in objs if 0x1800 <= o.index < 0x1A00)
+    lines = [
+        "[FileInfo]",
+        f"FileName={file_name}",
+        "FileVersion=1",
+        "FileRevision=0",
+        "EDSVersion=4.0",
+        f"Description={product}",
+        "CreatedBy=tools/generate_eds.py",
+        "",
+        "[DeviceInfo]",
+        "VendorName=COWALK project (simulated device)",
+        f"VendorNumber=0x{VENDOR_ID:08X}",
+        f"ProductName={product}",
+        f"ProductNumber={product_code}",
+        f"RevisionNumber=0x{REVISION:08X}",
+        *(
+            f"BaudRate_{r}={int(r == lay.BITRATE_BIT_S // 1000)}"
+            for r in (10, 20, 50, 125, 250, 500, 800, 1000)
+        ),
+        "SimpleBootUpMaster=0",
+        "SimpleBootUpSlave=1",
+        "Granularity=0",
+        "DynamicChannelsSupported=0",
+        "GroupMessaging=0",
+        f"NrOfRXPDO={n_rx}",
+        f"NrOfTXPDO={n_tx}",
+        "LSS_Supported=0",
+        "",
+        "[DummyUsage]",
+        *(f"Dummy{i:04d}={int(i == lay.DUMMY_INTEGER16)}" for i in range(1, 8)),
+        "",
+        "[Comments]",
+        f"Lines={len(comments)}",
+        *(f"Line{i}={c}" for i, c in enumerate(comments, start=1)),
+        "",
+    ]
+    mandatory = [o for o in objs if o.index in (0x1000, 0x1001, 0x1018)]
+    manufacturer = [o for o in objs if 0x2000 <= o.index < 0x6000]
+    optional = [o for o in objs if o not in mandatory and o not in manufacturer]
+    for title, group in (
+        ("MandatoryObjects", mandatory),
+        ("OptionalObjects", optional),
+        ("ManufacturerObjects", manufacturer),
+    ):
+        lines += [f"[{title}]", f"SupportedObjects={len(group)}"]
+        lines += [f"{i}=0x{o.index:04X}" for i, o in enumerate(group, start=1)]
+        lines.append("")
+    for o in objs:
+        lines += render_object(o)
+    return "\n".join(lines)
+
+
+def render_entry(section: str, entry: Entry) -> list[str]:
+    """One variable's section."""
+    lines = [
+        f"[{section}]",
+        f"ParameterName={entry.name}",
+        f"ObjectType=0x{VAR:X}",
+        f"DataType=0x{entry.data_type:04X}",
+        f"AccessType={entry.access}",
+        f"DefaultValue={entry.default}",
+        f"PDOMapping={int(entry.pdo_mapping)}",
+    ]
+    if entry.low is not None:
+        lines.append(f"LowLimit={entry.low}")
+    if entry.high is not None:
+        lines.append(f"HighLimit={entry.high}")
+    return [*lines, ""]
+
+
+def render_object(o: Obj) -> list[str]:
+    """One object's sections."""
+    if o.kind == VAR:
+        return render_entry(f"{o.index:04X}", o.entries[0])
+    lines = [
+        f"[{o.index:04X}]",
+        f"ParameterName={o.name}",
+        f"ObjectType=0x{o.kind:X}",
+        f"SubNumber={len(o.entries) + 1}",
+        "",
+    ]
+    lines += render_entry(f"{o.index:04X}sub0", ro("Highest sub-index supported", UNSIGNED8, len(o.entries)))
+    for sub, entry in enumerate(o.entries, start=1):
+        lines += render_entry(f"{o.index:04X}sub{sub:X}", entry)
+    return lines
+
+
+def generated_files() -> dict[str, str]:
+    """File name → EDS text for every node kind."""
+    return {
+        CONTROLLER_EDS: render(
+            CONTROLLER_EDS,
+            "COWALK-Mobile 2 controller",
+            PRODUCT_CODE_CONTROLLER,
+            controller_objects(),
+            CONTROLLER_COMMENTS,
+        ),
+        DRIVE_EDS: render(
+            DRIVE_EDS, "COWALK-Mobile 2 pulley drive", PRODUCT_CODE_DRIVE, drive_objects(), DRIVE_COMMENTS
+        ),
+    }
+
+
+def stale_files(directory: Path = EDS_DIR) -> list[str]:
+    """Names of the EDS files that are missing or differ from what the layout generates."""
+    stale = []
+    for name, text in generated_files().items():
+        path = directory / name
+        if not path.exists() or path.read_text(encoding="utf-8") != text:
+            stale.append(name)
+    return stale
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Write the EDS files, or with ``--check`` return 1 when the committed ones are stale."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="exit 1 if the committed files are stale")
+    parser.add_argument("--eds-dir", type=Path, default=EDS_DIR, help="where the EDS files live")
+    args = parser.parse_args(argv)
+    if args.check:
+        stale = stale_files(args.eds_dir)
+        for name in stale:
+            sys.stderr.write(f"{name} is stale: run `uv run python tools/generate_eds.py`\n")
+        return 1 if stale else 0
+    args.eds_dir.mkdir(parents=True, exist_ok=True)
+    for name, text in generated_files().items():
+        (args.eds_dir / name).write_text(text, encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
