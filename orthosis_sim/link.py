@@ -30,8 +30,9 @@ LOOPBACK = "127.0.0.1"
 SEND_TIMEOUT_S = 1.0
 """A client that has not taken its frames for this long is dropped."""
 ACCEPT_POLL_S = 0.2
-RAWMODE_SETTLE_S = 0.02
-"""Pause after the last ``< ok >`` so the client reads it alone (its handshake expects the exact text)."""
+RAWMODE_SETTLE_S = 0.1
+"""Pause after the last ``< ok >`` so the client reads it alone: python-can's handshake compares one
+recv() with the exact text and fails if a frame rides along (the bug SavvyCAN fixed in its PR #495)."""
 MAX_BATCH_FRAMES = 256
 SOCKET_CHANNELS = ("can0", "can1")
 """socketcand channel names of the right and the left bus."""

@@ -1,0 +1,150 @@
+"""Command-line entry functions of the bridge (wired into ``cowalk bridge`` by ``cowalk_cli``).
+
+``run`` streams live: ``--can SPEC`` (see ``bus_factory``) or ``--replay FILE [--pace]``, optionally
+``--record FILE``, with a one-line status on stderr (at most twice a second) until SIGINT or the end of
+the replay. ``busload`` prints the computed per-bus budget.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from types import FrameType
+from typing import Any, TextIO
+
+from cowalk.can_layout import BUS_LOAD_LIMIT, computed_bus_loads
+from device_bridge.bridge import Bridge
+from device_bridge.errors import BridgeError
+from device_bridge.replay import replay
+
+STATUS_REFRESH_S = 0.5
+"""The live status line is redrawn at most this often (2/s)."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``run`` options to a parser."""
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument(
+        "--can", metavar="SPEC", help="socketcan:can0,can1 | virtual:NAME | socketcand:HOST:PORT"
+    )
+    source.add_argument("--replay", metavar="FILE", help="decode a recorded .blf/.log/.log.gz/.asc file")
+    parser.add_argument("--pace", action="store_true", help="replay at the recorded rate")
+    parser.add_argument("--record", metavar="FILE", help="record raw CAN of both buses (.blf, .log.gz, ...)")
+
+
+def run(args: argparse.Namespace, stream: TextIO | None = None) -> int:
+    """Run the bridge until SIGINT (or the end of a replay); returns the exit code.
+
+    Raises:
+        BridgeError: bad options, a bus that does not open, an unreadable recording.
+    """
+    out = sys.stderr if stream is None else stream
+    stop = threading.Event()
+    previous = signal.getsignal(signal.SIGINT) if _main_thread() else None
+
+    def on_sigint(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    if previous is not None:
+        signal.signal(signal.SIGINT, on_sigint)
+    try:
+        if args.replay is not None:
+            if args.record is not None:
+                raise BridgeError("--record needs a live bus (--can), not --replay")
+            return _run_replay(args.replay, bool(args.pace), stop, out)
+        if args.can is None:
+            raise BridgeError("expected --can SPEC or --replay FILE")
+        return _run_live(args.can, args.record, stop, out)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def _run_live(spec: str, record: str | None, stop: threading.Event, out: TextIO) -> int:
+    with Bridge.open(spec, record=record) as bridge:
+        bridge.start()
+        while not stop.wait(STATUS_REFRESH_S):
+            _show(out, bridge.status().line())
+        bridge.stop()
+        _show(out, bridge.status().line(), end="\n")
+    return 0
+
+
+def _run_replay(path: str, pace: bool, stop: threading.Event, out: TextIO) -> int:
+    bridge = Bridge(None)
+    state = {"shown_s": 0.0, "now_s": 0.0, "fed": 0.0}
+
+    def sink(bus: str, msg: Any, now_s: float) -> None:
+        bridge.feed(bus, msg, now_s)
+        state["now_s"] = now_s
+        state["fed"] += 1
+        if state["fed"] % 4096 == 0:
+            bridge.drain(1 << 20)  # nobody downstream here: keep the ring from overrunning
+            wall = time.monotonic()
+            if wall - state["shown_s"] >= STATUS_REFRESH_S:
+                state["shown_s"] = wall
+                _show(out, bridge.status(now_s).line())
+
+    fed = replay(path, sink, pace=pace, should_stop=stop.is_set)
+    bridge.close()
+    last = bridge.status(state["now_s"])
+    _show(out, f"{last.line()} | replayed {fed} frames, {last.samples_written} samples", end="\n")
+    return 0
+
+
+def _show(out: TextIO, line: str, end: str = "") -> None:
+    out.write(f"\r\x1b[K{line}{end}")
+    out.flush()
+
+
+def busload(json_output: bool, stream: TextIO | None = None) -> int:
+    """Print the computed worst-case load per bus (``cowalk bridge busload [--json]``); returns 0.
+
+    JSON shape: ``{"buses": [{"name", "load_fraction", "frames_per_s", "bits_per_s", "items": [{"name",
+    "data_bytes", "frames_per_s", "bits_per_s"}]}], "limit": 0.8}``.
+    """
+    out = sys.stdout if stream is None else stream
+    loads = computed_bus_loads()
+    if json_output:
+        doc = {
+            "buses": [
+                {
+                    "name": load.name,
+                    "load_fraction": load.load_fraction,
+                    "frames_per_s": load.frames_per_s,
+                    "bits_per_s": load.bits_per_s,
+                    "items": [
+                        {
+                            "name": i.name,
+                            "data_bytes": i.data_bytes,
+                            "frames_per_s": i.frames_per_s,
+                            "bits_per_s": i.bits_per_s,
+                        }
+                        for i in load.items
+                    ],
+                }
+                for load in loads
+            ],
+            "limit": BUS_LOAD_LIMIT,
+        }
+        out.write(json.dumps(doc, indent=2) + "\n")
+        return 0
+    for load in loads:
+        out.write(
+            f"{load.name} bus: {100 * load.load_fraction:.1f} % of {load.bitrate_bit_s / 1e6:g} Mbit/s "
+            f"(limit {100 * BUS_LOAD_LIMIT:.0f} %), {load.frames_per_s:.0f} frames/s, "
+            f"{load.bits_per_s:.0f} bit/s\n"
+        )
+        for i in load.items:
+            out.write(
+                f"  {i.name:<20} {i.data_bytes} B {i.frames_per_s:7.0f} frames/s {i.bits_per_s:9.0f} bit/s\n"
+            )
+    return 0

@@ -1,0 +1,230 @@
+"""Settings by SDO against a controller LocalNode stood up in the test on a virtual bus."""
+
+from __future__ import annotations
+
+import pathlib
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import can
+import canopen
+import pytest
+from canopen.objectdictionary import UNSIGNED8, UNSIGNED16, ODRecord, ODVariable
+from canopen.sdo.exceptions import SdoAbortedError
+
+from device_bridge.errors import SdoError, SettingRejectedError
+from device_bridge.settings import AppliedSettings, SettingsClient
+
+ABORT_DEVICE_STATE = 0x08000022  # CiA 301: data cannot be transferred because of the present device state
+
+
+def variable(name: str, index: int, sub: int, data_type: int, access: str, default: int) -> ODVariable:
+    var = ODVariable(name, index, sub)
+    var.data_type = data_type
+    var.access_type = access
+    var.default = default
+    return var
+
+
+def record(name: str, index: int, subs: list[ODVariable]) -> ODRecord:
+    rec = ODRecord(name, index)
+    rec.add_member(variable("highest sub-index", index, 0, UNSIGNED8, "const", len(subs)))
+    for sub in subs:
+        rec.add_member(sub)
+    return rec
+
+
+def controller_dictionary() -> canopen.ObjectDictionary:
+    """The controller's manufacturer objects as ``cowalk.can_layout`` describes them."""
+    od = canopen.ObjectDictionary()
+    od.add_object(
+        record(
+            "assistance",
+            0x2000,
+            [
+                variable("right", 0x2000, 1, UNSIGNED16, "rw", 1000),
+                variable("left", 0x2000, 2, UNSIGNED16, "rw", 1000),
+            ],
+        )
+    )
+    od.add_object(variable("gait period", 0x2001, 0, UNSIGNED16, "rw", 1410))
+    od.add_object(variable("walk", 0x2002, 0, UNSIGNED8, "rw", 0))
+    od.add_object(variable("fault reset", 0x2003, 0, UNSIGNED8, "rw", 0))
+    applied = [
+        variable("assistance right", 0x2010, 1, UNSIGNED16, "ro", 1000),
+        variable("assistance left", 0x2010, 2, UNSIGNED16, "ro", 1000),
+        variable("gait period", 0x2010, 3, UNSIGNED16, "ro", 1410),
+        variable("walking", 0x2010, 4, UNSIGNED8, "ro", 0),
+        variable("amplitude", 0x2010, 5, UNSIGNED8, "ro", 80),
+    ]
+    od.add_object(record("applied", 0x2010, applied))
+    state = [
+        variable("fault", 0x2020, 1, UNSIGNED16, "ro", 0),
+        variable("fallen", 0x2020, 2, UNSIGNED8, "ro", 0),
+    ]
+    od.add_object(record("device state", 0x2020, state))
+    return od
+
+
+@dataclass
+class Controller:
+    """A LocalNode that applies what is written, refuses walking while faulted, and logs writes."""
+
+    node: canopen.LocalNode
+    network: canopen.Network
+    applied: dict[int, int] = field(default_factory=lambda: {1: 1000, 2: 1000, 3: 1410, 4: 0, 5: 80})
+    writes: list[tuple[int, int, bytes]] = field(default_factory=list)
+    fault: int = 0
+
+    def on_write(self, index: int, subindex: int, od: ODVariable, data: bytes) -> None:
+        self.writes.append((index, subindex, bytes(data)))
+        value = int.from_bytes(data, "little")
+        if index == 0x2000:
+            self.applied[subindex] = value
+        elif index == 0x2001:
+            self.applied[3] = value
+        elif index == 0x2002:
+            if self.fault:
+                raise SdoAbortedError(ABORT_DEVICE_STATE)
+            self.applied[4] = value
+        elif index == 0x2003:
+            self.fault = 0
+
+    def on_read(self, index: int, subindex: int, od: ODVariable) -> int | None:
+        if index == 0x2010:
+            return self.applied[subindex]
+        if index == 0x2020 and subindex == 1:
+            return self.fault
+        return None
+
+
+@pytest.fixture
+def channel(request: pytest.FixtureRequest) -> str:
+    return f"settings-{request.node.name}-right"
+
+
+@pytest.fixture
+def controller(channel: str) -> Iterator[Controller]:
+    network = canopen.Network()
+    network.NOTIFIER_CYCLE = 0.05  # the notifier's recv timeout: teardown waits for one cycle
+    network.connect(interface="virtual", channel=channel)
+    node = canopen.LocalNode(1, controller_dictionary())
+    network.add_node(node)
+    device = Controller(node, network)
+    node.add_write_callback(device.on_write)
+    node.add_read_callback(device.on_read)
+    yield device
+    network.disconnect()
+
+
+@pytest.fixture
+def client(channel: str) -> Iterator[SettingsClient]:
+    bus = can.Bus(interface="virtual", channel=channel)
+    settings = SettingsClient(bus, timeout_s=1.0)
+    yield settings
+    settings.close()
+    bus.shutdown()
+
+
+def test_assistance_is_written_in_per_mille_and_the_applied_settings_are_read_back(
+    controller: Controller, client: SettingsClient
+) -> None:
+    applied = client.set_assistance("left", 0.35)
+
+    assert controller.writes == [(0x2000, 2, struct.pack("<H", 350))]
+    assert applied == AppliedSettings(1.0, 0.35, 1.41, False, 0.8)
+
+
+def test_gait_period_walk_and_fault_reset_reach_their_objects(
+    controller: Controller, client: SettingsClient
+) -> None:
+    client.set_gait_period(2.5)
+    applied = client.set_walking(True)
+    client.reset_fault()
+
+    assert controller.writes == [(0x2001, 0, b"\xc4\x09"), (0x2002, 0, b"\x01"), (0x2003, 0, b"\x01")]
+    assert applied.gait_period_s == 2.5
+    assert applied.walking is True
+
+
+@pytest.mark.parametrize(
+    ("call", "setting", "bound"),
+    [
+        (lambda c: c.set_assistance("right", 1.2), "assistance_right", "[0, 1]"),
+        (lambda c: c.set_assistance("left", -0.01), "assistance_left", "[0, 1]"),
+        (lambda c: c.set_assistance("left", float("nan")), "assistance_left", "[0, 1]"),
+        (lambda c: c.set_gait_period(0.8), "gait_period_s", "[0.9, 4]"),
+        (lambda c: c.set_gait_period(4.2), "gait_period_s", "[0.9, 4]"),
+    ],
+)
+def test_out_of_range_settings_are_rejected_by_the_bridge_and_no_frame_is_sent(
+    controller: Controller, client: SettingsClient, channel: str, call: object, setting: str, bound: str
+) -> None:
+    spy = can.Bus(interface="virtual", channel=channel)
+    try:
+        with pytest.raises(SettingRejectedError) as caught:
+            call(client)  # type: ignore[operator]
+        sent = spy.recv(timeout=0.05)
+    finally:
+        spy.shutdown()
+
+    assert caught.value.setting == setting
+    assert setting in str(caught.value) and bound in str(caught.value)
+    assert sent is None
+    assert controller.writes == []
+
+
+def test_a_device_abort_surfaces_with_its_abort_code_and_readable_text(
+    controller: Controller, client: SettingsClient
+) -> None:
+    controller.fault = 0x4310
+
+    with pytest.raises(SdoError) as caught:
+        client.set_walking(True)
+
+    assert caught.value.abort_code == ABORT_DEVICE_STATE
+    assert (caught.value.index, caught.value.subindex) == (0x2002, 0)
+    assert "0x08000022" in str(caught.value)
+    assert "device state" in str(caught.value)
+    assert client.read_device_state().fault_code == 0x4310
+
+
+def test_an_absent_controller_is_an_sdo_error_without_abort_code(channel: str) -> None:
+    bus = can.Bus(interface="virtual", channel=channel)
+    client = SettingsClient(bus, timeout_s=0.05)
+    try:
+        with pytest.raises(SdoError) as caught:
+            client.read_applied()
+    finally:
+        client.close()
+        bus.shutdown()
+
+    assert caught.value.abort_code is None
+    assert "no valid answer" in str(caught.value)
+
+
+CONTROLLER_EDS = pathlib.Path(__file__).parents[2] / "cowalk" / "data" / "eds" / "cowalk_controller.eds"
+
+
+def test_settings_round_trip_against_a_local_node_serving_the_controller_eds(channel: str) -> None:
+    network = canopen.Network()
+    network.NOTIFIER_CYCLE = 0.05
+    network.connect(interface="virtual", channel=channel)
+    node = canopen.LocalNode(1, canopen.import_od(str(CONTROLLER_EDS), 1))
+    network.add_node(node)
+    device = Controller(node, network)
+    node.add_write_callback(device.on_write)
+    node.add_read_callback(device.on_read)
+    bus = can.Bus(interface="virtual", channel=channel)
+    client = SettingsClient(bus, timeout_s=1.0)
+    try:
+        applied = client.set_assistance("right", 0.6)
+        applied = client.set_gait_period(1.2)
+    finally:
+        client.close()
+        bus.shutdown()
+        network.disconnect()
+
+    assert device.writes == [(0x2000, 1, struct.pack("<H", 600)), (0x2001, 0, struct.pack("<H", 1200))]
+    assert (applied.assistance_right, applied.gait_period_s) == (0.6, 1.2)
