@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from cowalk import __version__
 from cowalk.errors import CowalkError
-from cowalk_cli import demo, design, sim
+from cowalk_cli import bridge, demo, design, sim
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,6 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     design.register(subparsers)
     sim.register(subparsers)
+    bridge.register(subparsers)
     demo.register(subparsers)
     return parser
 

@@ -150,7 +150,7 @@ class Bridge:
         while got < POLL_BATCH_FRAMES:
             try:
                 msg = bus.recv(timeout=0.0)
-            except can.CanError as exc:
+            except (can.CanError, OSError) as exc:  # a dead link peer surfaces as OSError
                 self.recv_errors += 1
                 if self.recv_errors == 1 or self.recv_errors % 1000 == 0:
                     logger.warning(
@@ -253,7 +253,7 @@ class Bridge:
                 continue
             try:
                 msg = first.recv(timeout=0.001)  # block briefly instead of spinning
-            except can.CanError:
+            except (can.CanError, OSError):
                 self._stop.wait(0.01)
                 continue
             if msg is not None:

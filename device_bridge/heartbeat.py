@@ -243,7 +243,7 @@ class HeartbeatProducer:
             try:
                 bus.send(msg, timeout=0.01)
                 self.sent += 1
-            except can.CanError as exc:
+            except (can.CanError, OSError) as exc:  # a link socket closed by a dead peer raises OSError
                 self.send_errors += 1
                 if self.send_errors == 1 or self.send_errors % 1000 == 0:
                     logger.warning(

@@ -71,6 +71,7 @@ class Recorder:
             raise RecordingError(f"cannot record to {self.path}: {exc}") from exc
         self._channels = [(CHANNEL_OF_BUS[name], bus) for name, bus in self.buses.items()]
         self.frames_written = 0
+        self.recv_errors = 0
         self._closed = False
 
     def poll(self, max_frames: int = 4096) -> int:
@@ -78,7 +79,13 @@ class Recorder:
         written = 0
         for channel, bus in self._channels:
             while written < max_frames:
-                msg = bus.recv(timeout=0.0)
+                try:
+                    msg = bus.recv(timeout=0.0)
+                except (can.CanError, OSError) as exc:
+                    self.recv_errors += 1
+                    if self.recv_errors == 1 or self.recv_errors % 1000 == 0:
+                        logger.warning("recording: receive failed (%s failures): %s", self.recv_errors, exc)
+                    break
                 if msg is None:
                     break
                 self.write(msg, channel)

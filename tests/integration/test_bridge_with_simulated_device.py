@@ -1,0 +1,240 @@
+"""The bridge against the simulated orthosis: the same frames a real COWALK-Mobile 2 puts on its buses."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cowalk import can_layout as lay
+from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
+from cowalk.simulator.telemetry import COLUMNS
+from device_bridge.bridge import Bridge
+from device_bridge.bus_factory import open_buses
+from device_bridge.decoder import SAMPLE_INDEX
+from device_bridge.errors import SettingRejectedError
+from device_bridge.heartbeat import NodeState
+from device_bridge.recorder import Recorder
+from device_bridge.replay import replay
+from orthosis_sim import RealtimeRunner, SimulatedDevice
+
+SEED = 5
+# Wire resolution (half a count) of each transported quantity, by column suffix.
+TOLERANCE = {
+    "hip_angle_rad": lay.ANGLE_RAD_PER_COUNT / 2,
+    "knee_angle_rad": lay.ANGLE_RAD_PER_COUNT / 2,
+    "hip_desired_rad": lay.ANGLE_RAD_PER_COUNT / 2,
+    "knee_desired_rad": lay.ANGLE_RAD_PER_COUNT / 2,
+    "hip_torque_nm": lay.TORQUE_NM_PER_COUNT / 2,
+    "knee_torque_nm": lay.TORQUE_NM_PER_COUNT / 2,
+    "heel_pressure_n": lay.PRESSURE_N_PER_COUNT / 2,
+    "metatarsal_pressure_n": lay.PRESSURE_N_PER_COUNT / 2,
+    "pulley_a_angle_rad": lay.PULLEY_RAD_PER_COUNT,
+    "pulley_b_angle_rad": lay.PULLEY_RAD_PER_COUNT,
+    "pulley_a_torque_nm": lay.PULLEY_NM_PER_PERMILLE / 2,
+    "pulley_b_torque_nm": lay.PULLEY_NM_PER_PERMILLE / 2,
+}
+
+
+@pytest.fixture
+def device() -> Iterator[SimulatedDevice]:
+    dev = SimulatedDevice.on_virtual_buses(f"it-{uuid.uuid4().hex[:8]}", SimulationConfig(seed=SEED))
+    yield dev
+    dev.close()
+
+
+def _spec(device: SimulatedDevice) -> str:
+    return "virtual:" + device.channel_of("right").removesuffix("-right")
+
+
+def _lockstep_bridge(
+    device: SimulatedDevice, *, produce_heartbeat: bool = True, recorder: Recorder | None = None
+) -> Bridge:
+    """A bridge on the device's buses whose clock is the device's simulated time."""
+    return Bridge(
+        open_buses(_spec(device)),
+        owns_buses=True,
+        clock=lambda: device.cycle_count / 1000.0,
+        produce_heartbeat=produce_heartbeat,
+        recorder=recorder,
+    )
+
+
+def _run(device: SimulatedDevice, bridge: Bridge, cycles: int) -> None:
+    for _ in range(cycles):
+        device.cycle()
+        bridge.poll()
+
+
+def test_bridge_decodes_every_sample_the_device_produces_within_wire_resolution(
+    device: SimulatedDevice,
+) -> None:
+    bridge = _lockstep_bridge(device)
+    try:
+        _run(device, bridge, 1500)
+        bridge.decoder.flush()  # the last cycle closes with the next SYNC; commit it now
+        rows, n = bridge.drain(1 << 20)
+    finally:
+        bridge.close()
+    reference = SimulatedOrthosis(SimulationConfig(seed=SEED)).run(1500).samples
+    assert n == 1500
+    assert rows[:n, SAMPLE_INDEX["cycle"]] == pytest.approx(np.arange(1500))
+    for leg in ("right", "left"):
+        for suffix, tolerance in TOLERANCE.items():
+            name = f"{leg}_{suffix}"
+            decoded = rows[:n, SAMPLE_INDEX[name]]
+            expected = reference[:n, COLUMNS.index(name)]
+            assert np.max(np.abs(decoded - expected)) <= tolerance + 1e-9, name
+
+
+def test_nothing_is_lost_or_malformed_in_lock_step(device: SimulatedDevice) -> None:
+    bridge = _lockstep_bridge(device)
+    try:
+        _run(device, bridge, 2000)
+        bridge.decoder.flush()
+        status = bridge.status()
+    finally:
+        bridge.close()
+    assert status.lost_syncs == 0
+    assert status.samples_written == 2000
+    assert sum(status.malformed.values()) == 0
+    assert all(node.state is NodeState.OPERATIONAL for node in status.nodes)
+    assert status.alarms == ()
+
+
+def test_the_controller_reports_a_silent_bridge_and_a_listener_sees_the_alarm(
+    device: SimulatedDevice,
+) -> None:
+    bridge = _lockstep_bridge(device)
+    listener = _lockstep_bridge(device, produce_heartbeat=False)
+    try:
+        _run(device, bridge, 300)
+        for _ in range(400):  # the bridge goes quiet; only the listener polls
+            device.cycle()
+            listener.poll()
+        codes = {(a.code, a.bus) for a in listener.active_alarms()}
+    finally:
+        bridge.close()
+        listener.close()
+    assert (lay.EMCY_HEARTBEAT_LOST, "right") in codes
+    assert (lay.EMCY_HEARTBEAT_LOST, "left") in codes
+    alarm = next(a for a in listener.active_alarms() if a.code == lay.EMCY_HEARTBEAT_LOST)
+    assert "heartbeat" in alarm.text
+
+
+def test_a_recorded_session_replays_to_the_same_samples(device: SimulatedDevice, tmp_path: Path) -> None:
+    path = tmp_path / "session.log.gz"
+    recorder = Recorder(open_buses(_spec(device)), path)
+    bridge = _lockstep_bridge(device, recorder=recorder)
+    try:
+        _run(device, bridge, 800)
+        bridge.decoder.flush()
+        live, n_live = bridge.drain(1 << 20)
+    finally:
+        bridge.close()
+    offline = Bridge(None)
+    frames = replay(path, offline.feed)
+    offline.decoder.flush()
+    replayed, n_replayed = offline.drain(1 << 20)
+    assert frames > 800 * 12
+    assert n_replayed == n_live
+    for name in ("right_hip_angle_rad", "left_pulley_b_torque_nm", "right_heel_pressure_n", "gait_phase"):
+        assert replayed[:n_live, SAMPLE_INDEX[name]] == pytest.approx(live[:n_live, SAMPLE_INDEX[name]])
+
+
+def _until(condition: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.02)
+    return bool(condition())
+
+
+def test_settings_from_the_bridge_reach_the_device_and_come_back_as_applied(device: SimulatedDevice) -> None:
+    bridge = Bridge.open(_spec(device))
+    with RealtimeRunner(device):
+        bridge.start()
+        try:
+            bridge.settings.set_assistance("left", 0.9)
+            assert _until(lambda: bridge.settings.read_applied().assistance_left == pytest.approx(0.9), 3.0)
+            assert device.orthosis.applied_settings().assistance_left == pytest.approx(0.9, abs=1e-3)
+            applied = bridge.settings.set_gait_period(1.3)
+            assert applied.gait_period_s == pytest.approx(1.41)  # takes effect at the next heel strike
+            assert _until(lambda: bridge.settings.read_applied().gait_period_s == pytest.approx(1.3), 3.0)
+            with pytest.raises(SettingRejectedError, match="assistance"):
+                bridge.settings.set_assistance("right", 1.5)
+            assert device.orthosis.applied_settings().assistance_right == pytest.approx(1.0)
+        finally:
+            bridge.stop()
+            bridge.close()
+
+
+def test_an_overheating_drive_raises_a_plain_alarm_and_reset_clears_it(device: SimulatedDevice) -> None:
+    bridge = Bridge.open(_spec(device))
+    with RealtimeRunner(device):
+        bridge.start()
+        try:
+            assert _until(lambda: bridge.latest() is not None, 3.0)
+            device.faults.drive_over_temperature("left", lay.DRIVE_A_NODE_ID, hot=True)
+            assert _until(
+                lambda: any(a.code == lay.EMCY_DRIVE_OVER_TEMPERATURE for a in bridge.active_alarms()), 2.0
+            )
+            alarm = next(a for a in bridge.active_alarms() if a.code == lay.EMCY_DRIVE_OVER_TEMPERATURE)
+            assert (alarm.bus, alarm.node) == ("left", lay.DRIVE_A_NODE_ID)
+            assert "too hot" in alarm.text
+            assert _until(lambda: abs(bridge.latest()[SAMPLE_INDEX["left_pulley_a_torque_nm"]]) < 1e-9, 2.0)
+            device.faults.drive_over_temperature("left", lay.DRIVE_A_NODE_ID, hot=False)
+            bridge.settings.reset_fault()
+            assert _until(
+                lambda: not any(a.code == lay.EMCY_DRIVE_OVER_TEMPERATURE for a in bridge.active_alarms()),
+                2.0,
+            )
+        finally:
+            bridge.stop()
+            bridge.close()
+
+
+def test_killing_the_simulator_process_flags_every_node_lost_within_a_second(tmp_path: Path) -> None:
+    process = subprocess.Popen(
+        [sys.executable, "-m", "orthosis_sim", "--port", "0", "--seed", "1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    bridge: Bridge | None = None
+    try:
+        assert process.stdout is not None
+        line = process.stdout.readline().split()
+        assert line[0] == "PORT", line
+        bridge = Bridge.open(f"socketcand:127.0.0.1:{line[1]}")
+        bridge.start()
+        nodes = bridge
+        assert _until(  # every node of both buses heard
+            lambda: (
+                all(n.state is NodeState.OPERATIONAL for n in nodes.status().nodes)
+                and len(nodes.status().nodes) == 6
+            ),
+            10.0,
+        )
+        os.kill(process.pid, signal.SIGKILL)
+        killed_at = time.monotonic()
+        assert _until(lambda: all(n.state is NodeState.LOST for n in nodes.status().nodes), 1.0)
+        assert time.monotonic() - killed_at <= 1.0
+    finally:
+        if bridge is not None:
+            bridge.stop()
+            bridge.close()
+        if process.poll() is None:
+            os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=10)
+        if process.stdout is not None:
+            process.stdout.close()
