@@ -1,0 +1,122 @@
+"""FastAPI dependencies as ``Annotated`` aliases: database session, clock, users by role, device auth."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Annotated
+
+from fastapi import Depends, Request
+from fastapi.security import APIKeyCookie, APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.orm import Session
+
+from server.core.clock import Clock
+from server.core.config import DEVICE_TOKEN_HEADER, SESSION_COOKIE_NAME, Settings
+from server.db.models import Device, Role, User
+from server.errors import NotAuthenticatedError, PermissionDeniedError
+from server.services import accounts, devices
+from server.services.commands import DeviceCommandSink
+
+CommandSinkFactory = Callable[[Session, Clock], DeviceCommandSink]
+"""Builds the request's command sink from its database session and clock (app.state)."""
+
+_bearer = HTTPBearer(auto_error=False, description="Session token from POST /api/v1/auth/login.")
+_cookie = APIKeyCookie(name=SESSION_COOKIE_NAME, auto_error=False, description="Session cookie set at login.")
+_device_header = APIKeyHeader(
+    name=DEVICE_TOKEN_HEADER, auto_error=False, description="Device token shown once at registration."
+)
+
+
+def get_db(request: Request) -> Iterator[Session]:
+    """A database session for one request; rolled back if the request fails."""
+    db: Session = request.app.state.session_factory()
+    try:
+        yield db
+    except BaseException:
+        db.rollback()
+        raise
+    finally:
+        db.close()
+
+
+def get_clock(request: Request) -> Clock:
+    """The app's UTC clock (tests inject one that they move)."""
+    clock: Clock = request.app.state.clock
+    return clock
+
+
+def get_settings(request: Request) -> Settings:
+    """The app's settings."""
+    settings: Settings = request.app.state.settings
+    return settings
+
+
+SessionDep = Annotated[Session, Depends(get_db)]
+ClockDep = Annotated[Clock, Depends(get_clock)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+def get_token(
+    bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+    cookie: Annotated[str | None, Depends(_cookie)],
+) -> str:
+    """The session token from ``Authorization: Bearer`` (preferred) or the session cookie.
+
+    Raises:
+        NotAuthenticatedError: neither is present.
+    """
+    if bearer is not None and bearer.credentials:
+        return bearer.credentials
+    if cookie:
+        return cookie
+    raise NotAuthenticatedError("not authenticated: send 'Authorization: Bearer <token>' or log in")
+
+
+TokenDep = Annotated[str, Depends(get_token)]
+
+
+def get_current_user(db: SessionDep, clock: ClockDep, token: TokenDep) -> User:
+    """The logged-in user (any role)."""
+    return accounts.authenticate(db, clock, token)
+
+
+CurrentUser = Annotated[User, Depends(get_current_user)]
+
+
+def _require(*roles: Role) -> Callable[[User], User]:
+    def check(user: CurrentUser) -> User:
+        if user.role not in roles:
+            allowed = " or ".join(role.value for role in roles)
+            raise PermissionDeniedError(
+                f"this needs the role {allowed}; {user.username!r} is {user.role.value}"
+            )
+        return user
+
+    return check
+
+
+TherapistUser = Annotated[User, Depends(_require(Role.THERAPIST, Role.ADMIN))]
+"""A therapist or an admin."""
+AdminUser = Annotated[User, Depends(_require(Role.ADMIN))]
+
+
+def get_device(db: SessionDep, token: Annotated[str | None, Depends(_device_header)]) -> Device:
+    """The device authenticated by the ``X-Device-Token`` header.
+
+    Raises:
+        NotAuthenticatedError: missing, unknown or revoked token.
+    """
+    if not token:
+        raise NotAuthenticatedError(f"device not authenticated: send the {DEVICE_TOKEN_HEADER} header")
+    return devices.authenticate_device(db, token)
+
+
+DeviceAuth = Annotated[Device, Depends(get_device)]
+
+
+def get_command_sink(request: Request, db: SessionDep, clock: ClockDep) -> DeviceCommandSink:
+    """The request's ``DeviceCommandSink`` (the outbox unless the app was given another factory)."""
+    factory: CommandSinkFactory = request.app.state.command_sink_factory
+    return factory(db, clock)
+
+
+CommandSinkDep = Annotated[DeviceCommandSink, Depends(get_command_sink)]

@@ -1,0 +1,76 @@
+"""Maps the server's domain errors to HTTP in one place, and keeps unexpected errors a JSON 500."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from server.errors import (
+    AccountLockedError,
+    BoundError,
+    ConflictError,
+    NotAuthenticatedError,
+    NotFoundError,
+    PermissionDeniedError,
+    ServerError,
+)
+
+logger = logging.getLogger(__name__)
+
+_STATUS = (
+    (NotAuthenticatedError, 401),
+    (AccountLockedError, 429),
+    (PermissionDeniedError, 403),
+    (NotFoundError, 404),
+    (ConflictError, 409),
+)
+_BOUND_KEYS = ("ge", "gt", "le", "lt", "min_length", "max_length", "pattern", "expected")
+
+
+def _bound_of(context: dict[str, Any] | None) -> Any:
+    if not context:
+        return None
+    bound = {key: context[key] for key in _BOUND_KEYS if key in context}
+    return jsonable_encoder(bound) if bound else None
+
+
+def _server_error(_request: Request, error: Exception) -> JSONResponse:
+    if isinstance(error, BoundError):
+        item = {"loc": ["body", error.field], "msg": str(error), "type": error.kind, "bound": error.bound}
+        return JSONResponse({"detail": [item]}, status_code=422)
+    for kind, status in _STATUS:
+        if isinstance(error, kind):
+            headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
+            if isinstance(error, AccountLockedError):
+                headers = {"Retry-After": str(max(1, round(error.retry_after_s)))}
+            return JSONResponse({"detail": str(error)}, status_code=status, headers=headers)
+    return _unexpected(_request, error)
+
+
+def _validation_error(_request: Request, error: Exception) -> JSONResponse:
+    assert isinstance(error, RequestValidationError)
+    items = []
+    for raw in error.errors():
+        loc = [part if isinstance(part, int) else str(part) for part in raw.get("loc", ())]
+        field = ".".join(str(part) for part in loc[1:]) or "request"
+        bound = _bound_of(raw.get("ctx"))
+        msg = f"{field}: {raw.get('msg', 'invalid')}"
+        items.append({"loc": loc, "msg": msg, "type": str(raw.get("type", "value_error")), "bound": bound})
+    return JSONResponse({"detail": items}, status_code=422)
+
+
+def _unexpected(request: Request, error: Exception) -> JSONResponse:
+    logger.exception("unexpected error on %s %s", request.method, request.url.path, exc_info=error)
+    return JSONResponse({"detail": "internal server error; it has been logged"}, status_code=500)
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """Registers the handlers: domain errors → 401/403/404/409/422/429, validation → 422 with bounds."""
+    app.add_exception_handler(ServerError, _server_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(Exception, _unexpected)

@@ -1,0 +1,101 @@
+"""Turns sessions and setting changes into their public models (units for people)."""
+
+from __future__ import annotations
+
+from sqlalchemy.orm import Session
+
+from server.db.models import SettingChange, TherapySession
+from server.schemas.sessions import SessionPublic, SettingChangePublic, SettingValues
+from server.services.gait_units import speed_km_h
+from server.services.patients import get_patient
+from server.services.sessions import allowed_actions
+
+_DIGITS = 6
+
+
+def setting_values(
+    assistance_left: float, assistance_right: float, period_s: float, stride_m: float
+) -> SettingValues:
+    """Device units (fractions, s) shown in API units (percent, km/h) as well."""
+    return SettingValues(
+        assistance_left_pct=round(assistance_left * 100, _DIGITS),
+        assistance_right_pct=round(assistance_right * 100, _DIGITS),
+        gait_speed_km_h=round(speed_km_h(stride_m, period_s), _DIGITS),
+        gait_period_s=round(period_s, _DIGITS),
+    )
+
+
+def session_public(db: Session, session: TherapySession) -> SessionPublic:
+    """The public view of a session: requested settings, and applied ones only once read back."""
+    stride_m = get_patient(db, session.patient_id).stride_length_m
+    requested = setting_values(
+        session.requested_assistance_left,
+        session.requested_assistance_right,
+        session.requested_gait_period_s,
+        stride_m,
+    )
+    applied = None
+    if (
+        session.applied_assistance_left is not None
+        and session.applied_assistance_right is not None
+        and session.applied_gait_period_s is not None
+    ):
+        applied = setting_values(
+            session.applied_assistance_left,
+            session.applied_assistance_right,
+            session.applied_gait_period_s,
+            stride_m,
+        )
+    return SessionPublic(
+        id=session.id,
+        patient_id=session.patient_id,
+        device_id=session.device_id,
+        state=session.state,
+        created_by_id=session.created_by_id,
+        controller_id=session.controller_id,
+        created_at=session.created_at,
+        started_at=session.started_at,
+        stopped_at=session.stopped_at,
+        requested=requested,
+        applied=applied,
+        applied_at=session.applied_at,
+        allowed_actions=allowed_actions(session.state),
+    )
+
+
+def change_public(db: Session, change: SettingChange, stride_m: float | None = None) -> SettingChangePublic:
+    """The public view of a setting change: old, requested and (once read back) applied."""
+    if stride_m is None:
+        session = db.get(TherapySession, change.session_id)
+        assert session is not None
+        stride_m = get_patient(db, session.patient_id).stride_length_m
+    applied = None
+    if (
+        change.applied_assistance_left is not None
+        and change.applied_assistance_right is not None
+        and change.applied_gait_period_s is not None
+    ):
+        applied = setting_values(
+            change.applied_assistance_left,
+            change.applied_assistance_right,
+            change.applied_gait_period_s,
+            stride_m,
+        )
+    return SettingChangePublic(
+        id=change.id,
+        session_id=change.session_id,
+        state=change.state,
+        requested_by_id=change.requested_by_id,
+        requested_at=change.requested_at,
+        old=setting_values(
+            change.old_assistance_left, change.old_assistance_right, change.old_gait_period_s, stride_m
+        ),
+        requested=setting_values(
+            change.requested_assistance_left,
+            change.requested_assistance_right,
+            change.requested_gait_period_s,
+            stride_m,
+        ),
+        applied=applied,
+        applied_at=change.applied_at,
+    )

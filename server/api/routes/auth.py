@@ -1,0 +1,48 @@
+"""Login and logout."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Response
+
+from server.api.deps import ClockDep, CurrentUser, SessionDep, SettingsDep, TokenDep
+from server.core.config import API_V1_PREFIX, SESSION_COOKIE_NAME
+from server.schemas.common import ErrorPublic
+from server.schemas.users import LoginRequest, TokenPublic, UserPublic
+from server.services import accounts
+
+router = APIRouter(prefix="/auth", tags=["auth"])
+
+_LOGIN_RESPONSES: dict[int | str, dict[str, Any]] = {
+    429: {"model": ErrorPublic, "description": "Account locked after repeated failed logins"}
+}
+
+
+@router.post("/login", responses=_LOGIN_RESPONSES)
+def login(
+    body: LoginRequest, response: Response, db: SessionDep, clock: ClockDep, settings: SettingsDep
+) -> TokenPublic:
+    """Checks username and password; returns a session token and sets it as an HttpOnly cookie."""
+    policy = accounts.LoginPolicy(
+        settings.token_lifetime, settings.login_max_failures, settings.login_lockout
+    )
+    token, row = accounts.login(db, clock, policy, body.username, body.password)
+    response.set_cookie(
+        SESSION_COOKIE_NAME,
+        token,
+        max_age=int(settings.token_lifetime_s),
+        httponly=True,
+        samesite="strict",
+        secure=settings.cookie_secure,
+        path=API_V1_PREFIX,
+    )
+    user = accounts.authenticate(db, clock, token)
+    return TokenPublic(access_token=token, expires_at=row.expires_at, user=UserPublic.model_validate(user))
+
+
+@router.post("/logout", status_code=204)
+def logout(response: Response, db: SessionDep, clock: ClockDep, token: TokenDep, user: CurrentUser) -> None:
+    """Revokes the current session token and clears the cookie."""
+    accounts.logout(db, clock, token, user)
+    response.delete_cookie(SESSION_COOKIE_NAME, path=API_V1_PREFIX)

@@ -1,0 +1,91 @@
+"""Devices: admins register and revoke bridges; bridges fetch commands and report alarms."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Query
+
+from server.api.deps import AdminUser, ClockDep, CurrentUser, DeviceAuth, SessionDep
+from server.db.repositories import DeviceRepository
+from server.errors import NotFoundError
+from server.schemas.alarms import AlarmPublic, DeviceAlarmCreate
+from server.schemas.common import MAX_ID
+from server.schemas.devices import (
+    DeviceCommandPublic,
+    DeviceCommandsPublic,
+    DeviceCreate,
+    DeviceCreatedPublic,
+    DevicePublic,
+    DevicesPublic,
+)
+from server.services import alarms, commands, devices
+
+router = APIRouter(prefix="/devices", tags=["devices"])
+
+DeviceId = Annotated[int, Path(ge=1, le=MAX_ID)]
+CommandId = Annotated[int, Path(ge=1, le=MAX_ID)]
+
+
+# Device-authenticated routes first, so their fixed paths win over /devices/{device_id}.
+@router.get("/commands", tags=["device link"])
+def pending_commands(
+    db: SessionDep, device: DeviceAuth, limit: Annotated[int, Query(ge=1, le=500)] = 100
+) -> DeviceCommandsPublic:
+    """The calling device's unacknowledged commands, STOP first, then oldest first (device token)."""
+    rows = commands.pending_commands(db, device, limit)
+    return DeviceCommandsPublic(
+        data=[DeviceCommandPublic.model_validate(row) for row in rows], count=len(rows)
+    )
+
+
+@router.post("/commands/{command_id}/ack", tags=["device link"])
+def ack_command(
+    command_id: CommandId, db: SessionDep, clock: ClockDep, device: DeviceAuth
+) -> DeviceCommandPublic:
+    """Marks one of the calling device's commands as received (device token; idempotent)."""
+    return DeviceCommandPublic.model_validate(commands.ack_command(db, clock, device, command_id))
+
+
+@router.post("/alarms", status_code=201, tags=["device link"])
+def report_alarm(body: DeviceAlarmCreate, db: SessionDep, clock: ClockDep, device: DeviceAuth) -> AlarmPublic:
+    """Reports an alarm (e.g. an EMCY) from the calling device (device token)."""
+    return AlarmPublic.model_validate(alarms.report_device_alarm(db, clock, device, body))
+
+
+@router.get("")
+def list_devices(
+    db: SessionDep,
+    _user: CurrentUser,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> DevicesPublic:
+    """All registered devices, oldest first."""
+    rows, count = DeviceRepository(db).page(offset=offset, limit=limit)
+    return DevicesPublic(data=[DevicePublic.model_validate(row) for row in rows], count=count)
+
+
+@router.post("", status_code=201)
+def register_device(
+    body: DeviceCreate, db: SessionDep, clock: ClockDep, admin: AdminUser
+) -> DeviceCreatedPublic:
+    """Registers a bridge; the response carries its token, shown only this once (admin)."""
+    device, token = devices.register_device(db, clock, admin, body.name, body.serial)
+    return DeviceCreatedPublic.model_validate(
+        {**DevicePublic.model_validate(device).model_dump(), "token": token}
+    )
+
+
+@router.get("/{device_id}")
+def read_device(device_id: DeviceId, db: SessionDep, _user: CurrentUser) -> DevicePublic:
+    """One device."""
+    device = DeviceRepository(db).get(device_id)
+    if device is None:
+        raise NotFoundError("device", device_id)
+    return DevicePublic.model_validate(device)
+
+
+@router.post("/{device_id}/revoke")
+def revoke_device(device_id: DeviceId, db: SessionDep, clock: ClockDep, admin: AdminUser) -> DevicePublic:
+    """Revokes a device's token (admin; idempotent)."""
+    return DevicePublic.model_validate(devices.revoke_device(db, clock, admin, device_id))

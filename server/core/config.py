@@ -1,0 +1,57 @@
+"""The server's one settings object, read from ``COWALK_*`` environment variables."""
+
+from __future__ import annotations
+
+from datetime import timedelta
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+API_V1_PREFIX = "/api/v1"
+SESSION_COOKIE_NAME = "cowalk_session"
+DEVICE_TOKEN_HEADER = "X-Device-Token"
+
+
+class Settings(BaseSettings):
+    """Server configuration; every field can be set as ``COWALK_<FIELD>`` (e.g. ``COWALK_DATABASE_URL``).
+
+    Attributes:
+        data_dir: local data folder (SQLite file, later MCAP recordings).
+        database_url: SQLAlchemy URL; empty means ``sqlite:///<data_dir>/cowalk.db``. PostgreSQL:
+            ``postgresql+psycopg://user:pass@host/db`` (needs the driver installed).
+        token_lifetime_s: lifetime of a login session token, in s (default 12 h).
+        allowed_origins: browser origins allowed by CORS (empty: same origin only).
+        cookie_secure: mark the session cookie ``Secure`` (set True behind HTTPS).
+        login_max_failures: failed logins before an account is locked.
+        login_lockout_s: how long a locked account stays locked, in s.
+        migrate_on_startup: upgrade the database to the newest schema when the app starts.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="COWALK_", extra="ignore")
+
+    data_dir: Path = Path("./data")
+    database_url: str = ""
+    token_lifetime_s: float = Field(default=12 * 3600.0, gt=0)
+    allowed_origins: list[str] = Field(default_factory=list)
+    cookie_secure: bool = False
+    login_max_failures: int = Field(default=5, ge=1)
+    login_lockout_s: float = Field(default=60.0, ge=0)
+    migrate_on_startup: bool = True
+
+    @property
+    def resolved_database_url(self) -> str:
+        """The database URL, defaulting to a SQLite file in ``data_dir``."""
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'cowalk.db').as_posix()}"
+
+    @property
+    def token_lifetime(self) -> timedelta:
+        """``token_lifetime_s`` as a timedelta."""
+        return timedelta(seconds=self.token_lifetime_s)
+
+    @property
+    def login_lockout(self) -> timedelta:
+        """``login_lockout_s`` as a timedelta."""
+        return timedelta(seconds=self.login_lockout_s)

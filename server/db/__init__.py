@@ -1,0 +1,1 @@
+"""Storage: engine and sessions, ORM models, repositories and schema migrations."""

@@ -1,0 +1,263 @@
+"""ORM models: accounts, patients, devices, therapy sessions, setting changes, outbox, alarms, audit."""
+
+from __future__ import annotations
+
+import enum
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import JSON, Boolean, Enum, Float, ForeignKey, Integer, String
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+from server.db.types import UtcDateTime
+
+
+class Base(DeclarativeBase):
+    """Declarative base of every table."""
+
+
+def _enum(cls: type[enum.Enum]) -> Enum:
+    # Stored as plain strings (no native ENUM type), so SQLite and PostgreSQL hold the same schema.
+    return Enum(cls, native_enum=False, length=16, values_callable=lambda members: [m.value for m in members])
+
+
+class Role(enum.StrEnum):
+    """What a user may do: admin (everything), therapist (patients, sessions), viewer (read, STOP)."""
+
+    ADMIN = "admin"
+    THERAPIST = "therapist"
+    VIEWER = "viewer"
+
+
+class PareticSide(enum.StrEnum):
+    """The side weakened by the stroke."""
+
+    LEFT = "left"
+    RIGHT = "right"
+    NONE = "none"
+
+
+class SessionState(enum.StrEnum):
+    """A therapy session's state; transitions in ``server.services.sessions.TRANSITIONS``."""
+
+    CREATED = "CREATED"
+    RUNNING = "RUNNING"
+    PAUSED = "PAUSED"
+    STOPPED = "STOPPED"
+    RECOVERED = "RECOVERED"
+    """Found RUNNING/PAUSED after a server restart; the device's state must be re-established."""
+
+
+class SettingChangeState(enum.StrEnum):
+    """A setting change's progress: sent, confirmed by the device's read-back, or overtaken."""
+
+    PENDING = "PENDING"
+    APPLIED = "APPLIED"
+    SUPERSEDED = "SUPERSEDED"
+
+
+class CommandKind(enum.StrEnum):
+    """What an outbox command asks the device to do."""
+
+    START = "start"
+    PAUSE = "pause"
+    RESUME = "resume"
+    STOP = "stop"
+    SETTINGS = "settings"
+
+
+class CommandState(enum.StrEnum):
+    """An outbox command's delivery state."""
+
+    PENDING = "PENDING"
+    ACKED = "ACKED"
+
+
+class AlarmSeverity(enum.StrEnum):
+    """How urgent an alarm is."""
+
+    INFO = "info"
+    WARNING = "warning"
+    CRITICAL = "critical"
+
+
+class AlarmSource(enum.StrEnum):
+    """Who raised an alarm."""
+
+    DEVICE = "device"
+    SERVER = "server"
+
+
+class User(Base):
+    """A dashboard account."""
+
+    __tablename__ = "users"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    username: Mapped[str] = mapped_column(String(64), unique=True)
+    password_hash: Mapped[str] = mapped_column(String(256))
+    role: Mapped[Role] = mapped_column(_enum(Role))
+    is_active: Mapped[bool] = mapped_column(Boolean, default=True)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    failed_login_count: Mapped[int] = mapped_column(Integer, default=0)
+    locked_until: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+
+
+class LoginToken(Base):
+    """A login session; only the SHA-256 of its token is stored."""
+
+    __tablename__ = "login_tokens"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    token_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    expires_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    revoked_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+
+
+class Patient(Base):
+    """A pseudonymous patient (no names) with their prescribed bounds; assistance as fractions 0-1."""
+
+    __tablename__ = "patients"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    code: Mapped[str] = mapped_column(String(32), unique=True)
+    body_mass_kg: Mapped[float] = mapped_column(Float)
+    height_m: Mapped[float] = mapped_column(Float)
+    paretic_side: Mapped[PareticSide] = mapped_column(_enum(PareticSide))
+    stride_length_m: Mapped[float] = mapped_column(Float)
+    assistance_left_min: Mapped[float] = mapped_column(Float)
+    assistance_left_max: Mapped[float] = mapped_column(Float)
+    assistance_right_min: Mapped[float] = mapped_column(Float)
+    assistance_right_max: Mapped[float] = mapped_column(Float)
+    gait_speed_min_km_h: Mapped[float] = mapped_column(Float)
+    gait_speed_max_km_h: Mapped[float] = mapped_column(Float)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    updated_at: Mapped[datetime] = mapped_column(UtcDateTime)
+
+
+class Device(Base):
+    """A registered bridge (one per orthosis); only the SHA-256 of its token is stored."""
+
+    __tablename__ = "devices"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(128))
+    serial: Mapped[str] = mapped_column(String(64), unique=True)
+    token_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    revoked_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+
+
+class TherapySession(Base):
+    """A therapy session of one patient on one device.
+
+    ``active_device_id`` equals ``device_id`` while the session is RUNNING, PAUSED or RECOVERED and is
+    NULL otherwise; its unique constraint makes "one active session per device" hold under races on
+    every backend (NULLs never collide).
+    """
+
+    __tablename__ = "therapy_sessions"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patients.id"), index=True)
+    device_id: Mapped[int] = mapped_column(ForeignKey("devices.id"), index=True)
+    active_device_id: Mapped[int | None] = mapped_column(ForeignKey("devices.id"), unique=True, default=None)
+    state: Mapped[SessionState] = mapped_column(_enum(SessionState))
+    created_by_id: Mapped[int] = mapped_column(ForeignKey("users.id"))
+    controller_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), default=None)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    started_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+    stopped_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+    requested_assistance_left: Mapped[float] = mapped_column(Float)
+    requested_assistance_right: Mapped[float] = mapped_column(Float)
+    requested_gait_period_s: Mapped[float] = mapped_column(Float)
+    applied_assistance_left: Mapped[float | None] = mapped_column(Float, default=None)
+    applied_assistance_right: Mapped[float | None] = mapped_column(Float, default=None)
+    applied_gait_period_s: Mapped[float | None] = mapped_column(Float, default=None)
+    applied_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+
+
+class SettingChange(Base):
+    """One accepted settings request: who, when, old, requested, and (once read back) applied."""
+
+    __tablename__ = "setting_changes"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("therapy_sessions.id"), index=True)
+    requested_by_id: Mapped[int] = mapped_column(ForeignKey("users.id"))
+    requested_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    state: Mapped[SettingChangeState] = mapped_column(_enum(SettingChangeState))
+    old_assistance_left: Mapped[float] = mapped_column(Float)
+    old_assistance_right: Mapped[float] = mapped_column(Float)
+    old_gait_period_s: Mapped[float] = mapped_column(Float)
+    requested_assistance_left: Mapped[float] = mapped_column(Float)
+    requested_assistance_right: Mapped[float] = mapped_column(Float)
+    requested_gait_period_s: Mapped[float] = mapped_column(Float)
+    applied_assistance_left: Mapped[float | None] = mapped_column(Float, default=None)
+    applied_assistance_right: Mapped[float | None] = mapped_column(Float, default=None)
+    applied_gait_period_s: Mapped[float | None] = mapped_column(Float, default=None)
+    applied_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+
+
+class DeviceCommand(Base):
+    """The outbox: commands waiting for a device's bridge to fetch and acknowledge.
+
+    ``priority`` orders delivery, lowest first (STOP is 0).
+    """
+
+    __tablename__ = "device_commands"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    device_id: Mapped[int] = mapped_column(ForeignKey("devices.id"), index=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("therapy_sessions.id"), index=True)
+    kind: Mapped[CommandKind] = mapped_column(_enum(CommandKind))
+    priority: Mapped[int] = mapped_column(Integer)
+    payload: Mapped[dict[str, Any]] = mapped_column(JSON)
+    setting_change_id: Mapped[int | None] = mapped_column(ForeignKey("setting_changes.id"), default=None)
+    state: Mapped[CommandState] = mapped_column(_enum(CommandState))
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    acked_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+
+
+class Alarm(Base):
+    """An alarm raised by the device (EMCY) or the server; never deleted, acknowledged once."""
+
+    __tablename__ = "alarms"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    source: Mapped[AlarmSource] = mapped_column(_enum(AlarmSource))
+    device_id: Mapped[int | None] = mapped_column(ForeignKey("devices.id"), index=True, default=None)
+    session_id: Mapped[int | None] = mapped_column(
+        ForeignKey("therapy_sessions.id"), index=True, default=None
+    )
+    code: Mapped[int] = mapped_column(Integer)
+    node: Mapped[int | None] = mapped_column(Integer, default=None)
+    bus: Mapped[str | None] = mapped_column(String(32), default=None)
+    text: Mapped[str] = mapped_column(String(512))
+    severity: Mapped[AlarmSeverity] = mapped_column(_enum(AlarmSeverity))
+    raised_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    acknowledged_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), default=None)
+    acknowledged_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+
+
+class AuditEntry(Base):
+    """One line of the append-only audit trail (guarded in ``server.db.audit_guard`` and by DB triggers)."""
+
+    __tablename__ = "audit_entries"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    at: Mapped[datetime] = mapped_column(UtcDateTime, index=True)
+    user_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), index=True, default=None)
+    device_id: Mapped[int | None] = mapped_column(ForeignKey("devices.id"), default=None)
+    actor: Mapped[str] = mapped_column(String(128))
+    action: Mapped[str] = mapped_column(String(64), index=True)
+    target: Mapped[str] = mapped_column(String(128))
+    session_id: Mapped[int | None] = mapped_column(
+        ForeignKey("therapy_sessions.id"), index=True, default=None
+    )
+    old: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    requested: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    applied: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    outcome: Mapped[str] = mapped_column(String(64))

@@ -1,0 +1,76 @@
+"""The server's exception root and its domain errors; ``server.api.errors`` maps them to HTTP."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class ServerError(Exception):
+    """Base of every error the server's domain code raises."""
+
+
+class NotAuthenticatedError(ServerError):
+    """No valid credentials (missing, unknown, expired or revoked token; wrong password)."""
+
+
+class AccountLockedError(ServerError):
+    """Too many failed logins; the account is locked for ``retry_after_s`` seconds."""
+
+    def __init__(self, username: str, retry_after_s: float) -> None:
+        super().__init__(f"account {username!r} is locked after repeated failed logins; retry later")
+        self.retry_after_s = retry_after_s
+
+
+class PermissionDeniedError(ServerError):
+    """The user is authenticated but their role does not allow the action."""
+
+
+class NotFoundError(ServerError):
+    """An unknown id."""
+
+    def __init__(self, kind: str, key: object) -> None:
+        super().__init__(f"{kind} {key} not found")
+        self.kind = kind
+        self.key = key
+
+
+class ConflictError(ServerError):
+    """The request conflicts with the current state (duplicate name, another active session, ...)."""
+
+
+class IllegalTransitionError(ConflictError):
+    """A session action that the state machine does not allow from the current state."""
+
+    def __init__(self, session_id: int, state: str, action: str, allowed: list[str]) -> None:
+        allowed_text = ", ".join(allowed) if allowed else "none (terminal state)"
+        super().__init__(
+            f"session {session_id} is {state}: cannot {action}; allowed actions from {state}: {allowed_text}"
+        )
+        self.state = state
+        self.action = action
+
+
+class NotControllerError(ConflictError):
+    """Only the session's controlling therapist may do this; others must take control first."""
+
+
+class BoundError(ServerError):
+    """A value outside a bound; keeps the field, the value and the bound it broke.
+
+    Attributes:
+        field: the request field's name.
+        value: the refused value.
+        bound: the bound as a JSON-able object (e.g. ``{"min": 0, "max": 100}`` or ``{"max_step": 20}``).
+        kind: which check refused it: ``device_bound``, ``prescription`` or ``step_limit``.
+    """
+
+    def __init__(self, field: str, value: float, bound: dict[str, Any], kind: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+        self.value = value
+        self.bound = bound
+        self.kind = kind
+
+
+class AuditTamperError(ServerError):
+    """Code tried to update or delete an audit entry; the audit trail is append-only."""

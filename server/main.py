@@ -1,0 +1,74 @@
+"""Builds the FastAPI app: `create_app(settings)` for tests and uvicorn (`--factory`)."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import APIRouter, FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+
+from server.api.deps import CommandSinkFactory
+from server.api.errors import install_error_handlers
+from server.api.routes import alarms, audit, auth, devices, patients, sessions, users
+from server.core.clock import Clock, utc_now
+from server.core.config import API_V1_PREFIX, Settings
+from server.db.database import open_database
+from server.schemas.common import ERROR_RESPONSES
+from server.services.commands import OutboxCommandSink
+
+logger = logging.getLogger(__name__)
+
+
+def api_router() -> APIRouter:
+    """All resource routers under ``/api/v1``, each documenting the shared error answers."""
+    router = APIRouter(prefix=API_V1_PREFIX, responses=ERROR_RESPONSES)
+    for module in (auth, users, patients, devices, sessions, alarms, audit):
+        router.include_router(module.router)
+    return router
+
+
+def create_app(
+    settings: Settings | None = None,
+    *,
+    clock: Clock = utc_now,
+    command_sink_factory: CommandSinkFactory = OutboxCommandSink,
+) -> FastAPI:
+    """The COWALK server app; the database is migrated to the newest schema before it serves.
+
+    Args:
+        settings: configuration; None reads ``COWALK_*`` environment variables.
+        clock: the UTC clock (tests inject one they move).
+        command_sink_factory: builds the per-request ``DeviceCommandSink`` (default: the outbox table).
+
+    Returns:
+        The app; ``app.state`` holds ``settings``, ``engine``, ``session_factory``, ``clock`` and
+        ``command_sink_factory``.
+    """
+    settings = settings or Settings()
+    database = open_database(settings)
+    engine = database.engine
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        yield
+        engine.dispose()
+
+    app = FastAPI(title="COWALK-Mobile 2 server", version="0.1.0", lifespan=lifespan, docs_url="/docs")
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.session_factory = database.session_factory
+    app.state.clock = clock
+    app.state.command_sink_factory = command_sink_factory
+    if settings.allowed_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.allowed_origins,
+            allow_credentials=True,
+            allow_methods=["*"],
+            allow_headers=["*"],
+        )
+    install_error_handlers(app)
+    app.include_router(api_router())
+    return app

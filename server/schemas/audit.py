@@ -1,0 +1,34 @@
+"""Audit trail models."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict
+
+
+class AuditEntryPublic(BaseModel):
+    """One audit line: who, when (UTC), action, target, old, requested, applied, outcome."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    at: datetime
+    user_id: int | None
+    device_id: int | None
+    actor: str
+    action: str
+    target: str
+    session_id: int | None
+    old: dict[str, Any] | None
+    requested: dict[str, Any] | None
+    applied: dict[str, Any] | None
+    outcome: str
+
+
+class AuditEntriesPublic(BaseModel):
+    """A page of audit entries, newest first."""
+
+    data: list[AuditEntryPublic]
+    count: int

@@ -1,0 +1,71 @@
+"""Shared field types and the error bodies."""
+
+from __future__ import annotations
+
+import unicodedata
+from datetime import datetime
+from typing import Annotated, Any
+
+from pydantic import AfterValidator, BaseModel, Field
+
+from server.core.clock import as_utc
+
+MAX_ID = 2**31 - 1
+"""Largest id accepted (a 32-bit INTEGER primary key on every backend)."""
+
+DbId = Annotated[int, Field(ge=1, le=MAX_ID, description="A database id.")]
+
+
+def _printable(value: str) -> str:
+    if any(unicodedata.category(char) in {"Cc", "Cs"} for char in value):
+        raise ValueError("must not contain control characters or lone surrogates")
+    return value
+
+
+def _strip_nonempty(value: str) -> str:
+    if not value.strip():
+        raise ValueError("must not be blank")
+    return value.strip()
+
+
+Text = Annotated[str, AfterValidator(_printable)]
+"""Free text without control characters (PostgreSQL refuses NUL; terminals dislike the rest)."""
+Name = Annotated[
+    str, Field(min_length=1, max_length=128), AfterValidator(_printable), AfterValidator(_strip_nonempty)
+]
+UtcDatetime = Annotated[datetime, AfterValidator(as_utc)]
+"""A datetime converted to UTC; naive values are taken as UTC."""
+Fraction = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+"""An assistance level as a fraction: 0 transparent, 1 full trajectory tracking (device hard bound)."""
+
+
+class ErrorPublic(BaseModel):
+    """Error body of 400, 401, 403, 404, 409 and 429 responses."""
+
+    detail: str = Field(description="What was expected and what arrived.")
+
+
+class FieldErrorPublic(BaseModel):
+    """One refused field."""
+
+    loc: list[str | int] = Field(description="Where the field is, e.g. ['body', 'gait_speed_km_h'].")
+    msg: str = Field(description="What was wrong, naming the field and the bound.")
+    type: str = Field(description="Kind of error: device_bound, prescription, step_limit or pydantic's.")
+    bound: Any = Field(default=None, description="The bound broken, e.g. {'min': 0, 'max': 100}.")
+
+
+class ValidationErrorPublic(BaseModel):
+    """Error body of 422 responses (FastAPI's, plus ``bound``)."""
+
+    detail: list[FieldErrorPublic]
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    400: {"model": ErrorPublic, "description": "Malformed request body (not decodable)"},
+    401: {"model": ErrorPublic, "description": "Not authenticated"},
+    403: {"model": ErrorPublic, "description": "Role not allowed"},
+    404: {"model": ErrorPublic, "description": "Unknown id"},
+    409: {"model": ErrorPublic, "description": "Conflict with the current state"},
+    422: {"model": ValidationErrorPublic, "description": "A field outside its bound"},
+}
+"""Documented on every route, so clients (and the fuzzer) know every answer's shape."""

@@ -1,0 +1,102 @@
+"""Therapy session and setting models: percent and km/h for people, fractions and seconds for devices."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated
+
+from pydantic import BaseModel, Field
+
+from server.db.models import SessionState, SettingChangeState
+from server.schemas.common import DbId, Fraction
+
+Percent = Annotated[
+    float, Field(ge=0.0, le=100.0, allow_inf_nan=False, description="Assistance in percent, 0-100.")
+]
+SpeedKmH = Annotated[float, Field(gt=0.0, le=20.0, allow_inf_nan=False, description="Gait speed in km/h.")]
+PeriodS = Annotated[float, Field(ge=0.1, le=60.0, allow_inf_nan=False, description="Gait period in s.")]
+
+
+class SessionCreate(BaseModel):
+    """A new session; absent settings start at the prescription's safest corner.
+
+    Defaults: assistance at the prescribed maximum per leg (most guidance) and the prescribed minimum speed.
+    """
+
+    patient_id: DbId
+    device_id: DbId
+    assistance_left_pct: Percent | None = None
+    assistance_right_pct: Percent | None = None
+    gait_speed_km_h: SpeedKmH | None = None
+
+
+class SettingsUpdate(BaseModel):
+    """A settings request from the controlling therapist."""
+
+    assistance_left_pct: Percent
+    assistance_right_pct: Percent
+    gait_speed_km_h: SpeedKmH
+
+
+class SettingValues(BaseModel):
+    """Settings in both unit systems."""
+
+    assistance_left_pct: float
+    assistance_right_pct: float
+    gait_speed_km_h: float
+    gait_period_s: float = Field(description="Heel strike to heel strike of one leg, in s.")
+
+
+class SessionPublic(BaseModel):
+    """A session; ``applied`` is set only once the device has reported its settings back."""
+
+    id: int
+    patient_id: int
+    device_id: int
+    state: SessionState
+    created_by_id: int
+    controller_id: int | None = Field(description="The therapist in control; only they may change settings.")
+    created_at: datetime
+    started_at: datetime | None
+    stopped_at: datetime | None
+    requested: SettingValues
+    applied: SettingValues | None
+    applied_at: datetime | None
+    allowed_actions: list[str] = Field(description="Actions the state machine allows now.")
+
+
+class SessionsPublic(BaseModel):
+    """A page of sessions."""
+
+    data: list[SessionPublic]
+    count: int
+
+
+class SettingChangePublic(BaseModel):
+    """One accepted settings request."""
+
+    id: int
+    session_id: int
+    state: SettingChangeState
+    requested_by_id: int
+    requested_at: datetime
+    old: SettingValues
+    requested: SettingValues
+    applied: SettingValues | None
+    applied_at: datetime | None
+
+
+class SettingChangesPublic(BaseModel):
+    """A session's setting changes, oldest first."""
+
+    data: list[SettingChangePublic]
+    count: int
+
+
+class SettingsAppliedReport(BaseModel):
+    """The device's read-back of a change, in device units (what ``DeviceSettings`` holds)."""
+
+    change_id: DbId
+    assistance_left: Fraction
+    assistance_right: Fraction
+    gait_period_s: PeriodS

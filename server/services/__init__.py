@@ -1,0 +1,1 @@
+"""The clinic's rules: accounts, patients, devices, sessions, settings, alarms and audit."""

@@ -1,0 +1,278 @@
+"""Accounts, passwords, login sessions and lockout."""
+
+from __future__ import annotations
+
+import logging
+import secrets
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+
+from sqlalchemy import update
+from sqlalchemy.orm import Session
+
+from server.core.clock import Clock, utc_now
+from server.core.security import (
+    DUMMY_PASSWORD_HASH,
+    hash_password,
+    new_token,
+    password_needs_rehash,
+    token_sha256,
+    verify_password,
+)
+from server.db.models import LoginToken, Role, User
+from server.db.repositories import LoginTokenRepository, UserRepository
+from server.errors import AccountLockedError, ConflictError, NotAuthenticatedError, NotFoundError
+from server.services import audit
+
+logger = logging.getLogger(__name__)
+
+DEMO_THERAPIST_USERNAME = "demo-therapist"
+MIN_PASSWORD_LENGTH = 12
+
+
+@dataclass(frozen=True)
+class LoginPolicy:
+    """How long tokens live and when accounts lock.
+
+    Attributes:
+        token_lifetime: lifetime of a login session.
+        max_failures: consecutive failed logins that lock the account.
+        lockout: how long the account stays locked.
+    """
+
+    token_lifetime: timedelta = timedelta(hours=12)
+    max_failures: int = 5
+    lockout: timedelta = timedelta(seconds=60)
+
+
+def create_user(
+    db: Session, clock: Clock, username: str, password: str, role: Role, actor: User | None
+) -> User:
+    """Creates an account and commits.
+
+    Args:
+        db: the database session.
+        clock: the UTC clock.
+        username: unique login name.
+        password: clear text, at least ``MIN_PASSWORD_LENGTH`` characters.
+        role: the account's role.
+        actor: the admin creating it (None for the CLI).
+
+    Returns:
+        The new user.
+
+    Raises:
+        ConflictError: the username is taken.
+        ValueError: the password is too short.
+    """
+    if len(password) < MIN_PASSWORD_LENGTH:
+        raise ValueError(f"password must have at least {MIN_PASSWORD_LENGTH} characters, got {len(password)}")
+    users = UserRepository(db)
+    if users.by_username(username) is not None:
+        raise ConflictError(f"username {username!r} is already taken")
+    user = users.add(
+        User(
+            username=username,
+            password_hash=hash_password(password),
+            role=role,
+            is_active=True,
+            created_at=clock(),
+        )
+    )
+    audit.record(
+        db,
+        clock,
+        action="user.create",
+        target=f"user:{user.id}",
+        outcome="ok",
+        user=actor,
+        actor=None if actor else "cli",
+        requested={"username": username, "role": role.value},
+    )
+    db.commit()
+    logger.info("created %s account %r", role.value, username)
+    return user
+
+
+def create_admin(db: Session, username: str, password: str, clock: Clock = utc_now) -> User:
+    """Creates an admin account (what ``cowalk admin create`` calls); there is no default account.
+
+    Raises:
+        ConflictError: the username is taken.
+        ValueError: the password is shorter than 12 characters.
+    """
+    return create_user(db, clock, username, password, Role.ADMIN, actor=None)
+
+
+def create_demo_therapist(db: Session, clock: Clock = utc_now) -> tuple[str, str]:
+    """Creates (or re-keys) the demo therapist with a fresh random password.
+
+    Returns:
+        ``(username, password)``; the password is shown once and stored only hashed.
+    """
+    password = secrets.token_urlsafe(16)
+    existing = UserRepository(db).by_username(DEMO_THERAPIST_USERNAME)
+    if existing is None:
+        create_user(db, clock, DEMO_THERAPIST_USERNAME, password, Role.THERAPIST, actor=None)
+    else:
+        existing.password_hash = hash_password(password)
+        existing.is_active = True
+        existing.failed_login_count = 0
+        existing.locked_until = None
+        audit.record(
+            db, clock, action="user.password", target=f"user:{existing.id}", outcome="ok", actor="cli"
+        )
+        db.commit()
+    return DEMO_THERAPIST_USERNAME, password
+
+
+def _fail(
+    db: Session, clock: Clock, user: User | None, username: str, outcome: str, policy: LoginPolicy
+) -> None:
+    now = clock()
+    if user is not None and outcome == "bad_password":
+        user.failed_login_count += 1
+        if user.failed_login_count >= policy.max_failures:
+            user.locked_until = now + policy.lockout
+            user.failed_login_count = 0
+            outcome = "bad_password_locked"
+    target = f"user:{user.id}" if user else f"username:{username}"
+    audit.record(
+        db,
+        clock,
+        action="auth.login",
+        target=target,
+        outcome=outcome,
+        user=user,
+        actor=None if user else username,
+    )
+    db.commit()
+    logger.warning("failed login for %r: %s", username, outcome)
+
+
+def login(
+    db: Session, clock: Clock, policy: LoginPolicy, username: str, password: str
+) -> tuple[str, LoginToken]:
+    """Checks a password and opens a login session.
+
+    Returns:
+        ``(token, row)``: the clear token (given to the client only) and its stored row.
+
+    Raises:
+        AccountLockedError: too many recent failures.
+        NotAuthenticatedError: wrong username or password, or a disabled account.
+    """
+    user = UserRepository(db).by_username(username)
+    now = clock()
+    if user is not None and user.locked_until is not None and now < user.locked_until:
+        _fail(db, clock, user, username, "locked", policy)
+        raise AccountLockedError(username, (user.locked_until - now).total_seconds())
+    password_ok = verify_password(password, user.password_hash if user else DUMMY_PASSWORD_HASH)
+    if user is None or not password_ok:
+        _fail(db, clock, user, username, "bad_password" if user else "unknown_user", policy)
+        raise NotAuthenticatedError("wrong username or password")
+    if not user.is_active:
+        _fail(db, clock, user, username, "disabled", policy)
+        raise NotAuthenticatedError("wrong username or password")
+    user.failed_login_count = 0
+    user.locked_until = None
+    if password_needs_rehash(user.password_hash):
+        user.password_hash = hash_password(password)
+    token = new_token()
+    row = LoginTokenRepository(db).add(
+        LoginToken(
+            token_sha256=token_sha256(token),
+            user_id=user.id,
+            created_at=now,
+            expires_at=now + policy.token_lifetime,
+        )
+    )
+    audit.record(db, clock, action="auth.login", target=f"user:{user.id}", outcome="ok", user=user)
+    db.commit()
+    return token, row
+
+
+def authenticate(db: Session, clock: Clock, token: str) -> User:
+    """The active user owning an unexpired, unrevoked login token.
+
+    Raises:
+        NotAuthenticatedError: otherwise.
+    """
+    row = LoginTokenRepository(db).by_hash(token_sha256(token))
+    if row is None or row.revoked_at is not None:
+        raise NotAuthenticatedError("invalid or revoked session token; log in again")
+    if clock() >= row.expires_at:
+        raise NotAuthenticatedError("session token expired; log in again")
+    user = UserRepository(db).get(row.user_id)
+    if user is None or not user.is_active:
+        raise NotAuthenticatedError("account disabled")
+    return user
+
+
+def logout(db: Session, clock: Clock, token: str, user: User) -> None:
+    """Revokes the login token (idempotent) and commits."""
+    row = LoginTokenRepository(db).by_hash(token_sha256(token))
+    if row is not None and row.revoked_at is None:
+        row.revoked_at = clock()
+    audit.record(db, clock, action="auth.logout", target=f"user:{user.id}", outcome="ok", user=user)
+    db.commit()
+
+
+def _revoke_all_tokens(db: Session, user: User, now: datetime) -> None:
+    """Ends every open login session of ``user`` (after a password change or when disabled)."""
+    db.execute(
+        update(LoginToken)
+        .where(LoginToken.user_id == user.id, LoginToken.revoked_at.is_(None))
+        .values(revoked_at=now)
+    )
+
+
+def update_user(
+    db: Session,
+    clock: Clock,
+    actor: User,
+    user_id: int,
+    *,
+    role: Role | None,
+    is_active: bool | None,
+    password: str | None,
+) -> User:
+    """Changes an account's role, active flag or password (admin only) and commits.
+
+    A new password or disabling the account ends all of the user's login sessions.
+
+    Raises:
+        NotFoundError: unknown user.
+        ConflictError: an admin tried to disable or demote themselves (the clinic could lose its last admin).
+    """
+    user = UserRepository(db).get(user_id)
+    if user is None:
+        raise NotFoundError("user", user_id)
+    if user.id == actor.id and (is_active is False or (role is not None and role != Role.ADMIN)):
+        raise ConflictError("admins cannot disable or demote their own account; ask another admin")
+    old = {"role": user.role.value, "is_active": user.is_active}
+    if role is not None:
+        user.role = role
+    if is_active is not None:
+        user.is_active = is_active
+    if password is not None:
+        user.password_hash = hash_password(password)
+    if password is not None or is_active is False:
+        _revoke_all_tokens(db, user, clock())
+    requested = {
+        "role": role.value if role else None,
+        "is_active": is_active,
+        "password_changed": password is not None,
+    }
+    audit.record(
+        db,
+        clock,
+        action="user.update",
+        target=f"user:{user.id}",
+        outcome="ok",
+        user=actor,
+        old=old,
+        requested=requested,
+    )
+    db.commit()
+    return user

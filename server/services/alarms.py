@@ -1,0 +1,154 @@
+"""Alarms: reported by the device or raised by the server; acknowledged once, never deleted."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+from sqlalchemy import ColumnElement
+from sqlalchemy.orm import Session
+
+from cowalk.can_layout import EMCY_TEXT
+from server.core.clock import Clock
+from server.db.models import Alarm, AlarmSeverity, AlarmSource, Device, User
+from server.db.repositories import AlarmRepository, TherapySessionRepository
+from server.errors import NotFoundError
+from server.schemas.alarms import DeviceAlarmCreate
+from server.services import audit
+
+logger = logging.getLogger(__name__)
+
+
+def emcy_text(code: int) -> str:
+    """Plain-language text of an EMCY code, or a generic one naming the code."""
+    return EMCY_TEXT.get(code, f"Device error 0x{code:04X}; see the device manual.")
+
+
+def report_device_alarm(db: Session, clock: Clock, device: Device, data: DeviceAlarmCreate) -> Alarm:
+    """Stores an alarm reported by a device, audits and commits.
+
+    The alarm belongs to ``data.session_id`` if given (it must be the device's), else to the
+    device's active session, if any.
+
+    Raises:
+        NotFoundError: ``session_id`` is unknown or belongs to another device.
+    """
+    sessions = TherapySessionRepository(db)
+    session_id: int | None
+    if data.session_id is not None:
+        session = sessions.get(data.session_id)
+        if session is None or session.device_id != device.id:
+            raise NotFoundError("session", data.session_id)
+        session_id = session.id
+    else:
+        active = sessions.active_on_device(device.id)
+        session_id = active.id if active else None
+    alarm = AlarmRepository(db).add(
+        Alarm(
+            source=AlarmSource.DEVICE,
+            device_id=device.id,
+            session_id=session_id,
+            code=data.code,
+            node=data.node,
+            bus=data.bus,
+            text=data.text or emcy_text(data.code),
+            severity=data.severity,
+            raised_at=clock(),
+        )
+    )
+    audit.record(
+        db,
+        clock,
+        action="alarm.raise",
+        target=f"alarm:{alarm.id}",
+        outcome=alarm.severity.value,
+        device=device,
+        session_id=session_id,
+        requested={"code": alarm.code, "node": alarm.node, "bus": alarm.bus, "text": alarm.text},
+    )
+    db.commit()
+    logger.warning("alarm %s from device %s: 0x%04X %s", alarm.id, device.serial, alarm.code, alarm.text)
+    return alarm
+
+
+def raise_server_alarm(
+    db: Session,
+    clock: Clock,
+    *,
+    code: int,
+    text: str,
+    severity: AlarmSeverity,
+    device_id: int | None = None,
+    session_id: int | None = None,
+) -> Alarm:
+    """Stores an alarm the server itself raises (e.g. the device link went silent), audits and commits."""
+    alarm = AlarmRepository(db).add(
+        Alarm(
+            source=AlarmSource.SERVER,
+            device_id=device_id,
+            session_id=session_id,
+            code=code,
+            text=text,
+            severity=severity,
+            raised_at=clock(),
+        )
+    )
+    audit.record(
+        db,
+        clock,
+        action="alarm.raise",
+        target=f"alarm:{alarm.id}",
+        outcome=severity.value,
+        actor="server",
+        session_id=session_id,
+        requested={"code": code, "text": text},
+    )
+    db.commit()
+    return alarm
+
+
+def list_alarms(
+    db: Session,
+    *,
+    session_id: int | None,
+    device_id: int | None,
+    unacknowledged: bool,
+    offset: int,
+    limit: int,
+) -> tuple[Sequence[Alarm], int]:
+    """Alarms matching the filters, newest first, and their total count."""
+    conditions: list[ColumnElement[bool]] = []
+    if session_id is not None:
+        conditions.append(Alarm.session_id == session_id)
+    if device_id is not None:
+        conditions.append(Alarm.device_id == device_id)
+    if unacknowledged:
+        conditions.append(Alarm.acknowledged_at.is_(None))
+    return AlarmRepository(db).page(*conditions, offset=offset, limit=limit, newest_first=True)
+
+
+def acknowledge(db: Session, clock: Clock, actor: User, alarm_id: int) -> Alarm:
+    """Acknowledges an alarm (who, when); a second acknowledgement keeps the first and changes nothing.
+
+    Raises:
+        NotFoundError: unknown alarm.
+    """
+    alarm = AlarmRepository(db).get(alarm_id)
+    if alarm is None:
+        raise NotFoundError("alarm", alarm_id)
+    outcome = "already_acknowledged"
+    if alarm.acknowledged_at is None:
+        alarm.acknowledged_by_id = actor.id
+        alarm.acknowledged_at = clock()
+        outcome = "ok"
+    audit.record(
+        db,
+        clock,
+        action="alarm.ack",
+        target=f"alarm:{alarm.id}",
+        outcome=outcome,
+        user=actor,
+        session_id=alarm.session_id,
+    )
+    db.commit()
+    return alarm

@@ -1,0 +1,156 @@
+"""Patients and their prescriptions, checked against the device's hard bounds."""
+
+from __future__ import annotations
+
+import secrets
+from typing import Any
+
+from sqlalchemy.orm import Session
+
+from server.core.clock import Clock
+from server.db.models import Patient, User
+from server.db.repositories import PatientRepository
+from server.errors import BoundError, NotFoundError
+from server.schemas.patients import PatientCreate, PatientUpdate
+from server.services import audit
+from server.services.gait_units import (
+    ASSISTANCE_MAX,
+    ASSISTANCE_MIN,
+    GAIT_PERIOD_MAX_S,
+    GAIT_PERIOD_MIN_S,
+    TOLERANCE,
+    default_stride_length_m,
+    device_speed_bounds_km_h,
+)
+
+PRESCRIPTION_FIELDS = (
+    "assistance_left_min",
+    "assistance_left_max",
+    "assistance_right_min",
+    "assistance_right_max",
+    "gait_speed_min_km_h",
+    "gait_speed_max_km_h",
+)
+PATIENT_FIELDS = ("body_mass_kg", "height_m", "paretic_side", "stride_length_m", *PRESCRIPTION_FIELDS)
+
+
+def _check_order(values: dict[str, Any], low_field: str, high_field: str) -> None:
+    if values[low_field] > values[high_field]:
+        raise BoundError(
+            low_field,
+            values[low_field],
+            {"max": values[high_field]},
+            "prescription",
+            f"{low_field} must be <= {high_field} ({values[high_field]:g}), got {values[low_field]:g}",
+        )
+
+
+def check_prescription(values: dict[str, Any]) -> None:
+    """Checks a patient's prescribed bounds: inside the device's hard bounds, and min <= max.
+
+    Args:
+        values: the patient's fields (assistance as fractions, speeds in km/h, stride in m).
+
+    Raises:
+        BoundError: naming the first field outside its bound.
+    """
+    for field in PRESCRIPTION_FIELDS[:4]:
+        if not ASSISTANCE_MIN <= values[field] <= ASSISTANCE_MAX:
+            raise BoundError(
+                field,
+                values[field],
+                {"min": ASSISTANCE_MIN, "max": ASSISTANCE_MAX},
+                "device_bound",
+                f"{field} must be within the device's hard bound [{ASSISTANCE_MIN:g}, {ASSISTANCE_MAX:g}], "
+                f"got {values[field]:g}",
+            )
+    low, high = device_speed_bounds_km_h(values["stride_length_m"])
+    for field in PRESCRIPTION_FIELDS[4:]:
+        if not low - TOLERANCE <= values[field] <= high + TOLERANCE:
+            raise BoundError(
+                field,
+                values[field],
+                {"min": round(low, 3), "max": round(high, 3)},
+                "device_bound",
+                f"{field} must be within the device's hard bound [{low:.3f}, {high:.3f}] km/h "
+                f"(gait period {GAIT_PERIOD_MIN_S:g}-{GAIT_PERIOD_MAX_S:g} s at stride length "
+                f"{values['stride_length_m']:.3f} m), got {values[field]:g}",
+            )
+    _check_order(values, "assistance_left_min", "assistance_left_max")
+    _check_order(values, "assistance_right_min", "assistance_right_max")
+    _check_order(values, "gait_speed_min_km_h", "gait_speed_max_km_h")
+
+
+def _snapshot(patient: Patient) -> dict[str, Any]:
+    return {field: getattr(patient, field) for field in PATIENT_FIELDS}
+
+
+def get_patient(db: Session, patient_id: int) -> Patient:
+    """The patient with this id.
+
+    Raises:
+        NotFoundError: unknown id.
+    """
+    patient = PatientRepository(db).get(patient_id)
+    if patient is None:
+        raise NotFoundError("patient", patient_id)
+    return patient
+
+
+def create_patient(db: Session, clock: Clock, actor: User, data: PatientCreate) -> Patient:
+    """Creates a patient with a generated pseudonymous code (``P-<year>-<id:04d>``) and commits.
+
+    Raises:
+        BoundError: the prescription is outside the device's hard bounds or inconsistent.
+    """
+    values = data.model_dump()
+    if values["stride_length_m"] is None:
+        values["stride_length_m"] = default_stride_length_m(values["height_m"])
+    check_prescription(values)
+    now = clock()
+    patient = PatientRepository(db).add(
+        Patient(code=f"tmp-{secrets.token_hex(8)}", created_at=now, updated_at=now, **values)
+    )
+    patient.code = f"P-{now.year}-{patient.id:04d}"
+    audit.record(
+        db,
+        clock,
+        action="patient.create",
+        target=f"patient:{patient.id}",
+        outcome="ok",
+        user=actor,
+        requested=_snapshot(patient),
+    )
+    db.commit()
+    return patient
+
+
+def update_patient(db: Session, clock: Clock, actor: User, patient_id: int, data: PatientUpdate) -> Patient:
+    """Changes a patient; the result is checked as a whole before anything is stored.
+
+    A new height without a new stride length keeps the stored stride length.
+
+    Raises:
+        NotFoundError: unknown id.
+        BoundError: the resulting prescription is outside its bounds.
+    """
+    patient = get_patient(db, patient_id)
+    old = _snapshot(patient)
+    changes = data.model_dump(exclude_none=True)
+    values = {**old, **changes}
+    check_prescription(values)
+    for field, value in changes.items():
+        setattr(patient, field, value)
+    patient.updated_at = clock()
+    audit.record(
+        db,
+        clock,
+        action="patient.update",
+        target=f"patient:{patient.id}",
+        outcome="ok",
+        user=actor,
+        old=old,
+        requested=changes,
+    )
+    db.commit()
+    return patient

@@ -1,0 +1,314 @@
+"""Therapy sessions: the state machine, one controlling therapist, one active session per device."""
+
+from __future__ import annotations
+
+import enum
+import logging
+
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from server.core.clock import Clock
+from server.db.models import (
+    CommandKind,
+    Role,
+    SessionState,
+    SettingChange,
+    SettingChangeState,
+    TherapySession,
+    User,
+)
+from server.db.repositories import DeviceRepository, SettingChangeRepository, TherapySessionRepository
+from server.errors import ConflictError, IllegalTransitionError, NotControllerError, NotFoundError
+from server.services import audit
+from server.services.commands import DeviceCommandSink, settings_payload
+from server.services.gait_units import gait_period_s
+from server.services.patients import get_patient
+from server.services.setting_changes import SettingTargets, check_settings
+
+logger = logging.getLogger(__name__)
+
+
+class SessionAction(enum.StrEnum):
+    """What can happen to a session."""
+
+    START = "start"
+    PAUSE = "pause"
+    RESUME = "resume"
+    STOP = "stop"
+    RECOVER = "recover"
+    """Server-internal: a RUNNING/PAUSED session found after a restart (not exposed over HTTP)."""
+
+
+TRANSITIONS: dict[tuple[SessionState, SessionAction], SessionState] = {
+    (SessionState.CREATED, SessionAction.START): SessionState.RUNNING,
+    (SessionState.CREATED, SessionAction.STOP): SessionState.STOPPED,
+    (SessionState.RUNNING, SessionAction.PAUSE): SessionState.PAUSED,
+    (SessionState.RUNNING, SessionAction.STOP): SessionState.STOPPED,
+    (SessionState.RUNNING, SessionAction.RECOVER): SessionState.RECOVERED,
+    (SessionState.PAUSED, SessionAction.RESUME): SessionState.RUNNING,
+    (SessionState.PAUSED, SessionAction.STOP): SessionState.STOPPED,
+    (SessionState.PAUSED, SessionAction.RECOVER): SessionState.RECOVERED,
+    (SessionState.RECOVERED, SessionAction.PAUSE): SessionState.PAUSED,
+    (SessionState.RECOVERED, SessionAction.STOP): SessionState.STOPPED,
+}
+"""Every legal (state, action) → new state; anything else is refused with 409. STOPPED is terminal."""
+
+ACTIVE_STATES = frozenset({SessionState.RUNNING, SessionState.PAUSED, SessionState.RECOVERED})
+"""States in which the session holds its device."""
+TERMINAL_STATES = frozenset({SessionState.STOPPED})
+_CONTROLLER_ACTIONS = frozenset({SessionAction.PAUSE, SessionAction.RESUME})
+_COMMAND_OF_ACTION = {
+    SessionAction.START: CommandKind.START,
+    SessionAction.PAUSE: CommandKind.PAUSE,
+    SessionAction.RESUME: CommandKind.RESUME,
+}
+
+
+def allowed_actions(state: SessionState) -> list[str]:
+    """Actions a client may ask for in ``state`` (server-internal ones left out)."""
+    return [
+        action.value
+        for (from_state, action) in TRANSITIONS
+        if from_state == state and action != SessionAction.RECOVER
+    ]
+
+
+def next_state(session: TherapySession, action: SessionAction) -> SessionState:
+    """The state ``action`` leads to from the session's state.
+
+    Raises:
+        IllegalTransitionError: the transition table has no such entry.
+    """
+    new_state = TRANSITIONS.get((session.state, action))
+    if new_state is None:
+        raise IllegalTransitionError(
+            session.id, session.state.value, action.value, allowed_actions(session.state)
+        )
+    return new_state
+
+
+def get_session(db: Session, session_id: int) -> TherapySession:
+    """The session with this id.
+
+    Raises:
+        NotFoundError: unknown id.
+    """
+    session = TherapySessionRepository(db).get(session_id)
+    if session is None:
+        raise NotFoundError("session", session_id)
+    return session
+
+
+def create_session(
+    db: Session, clock: Clock, actor: User, patient_id: int, device_id: int, initial: SettingTargets | None
+) -> TherapySession:
+    """Creates a CREATED session with checked initial settings (stored as its first setting change).
+
+    Without ``initial``: assistance at the prescribed maximum per leg and the prescribed minimum speed.
+
+    Raises:
+        NotFoundError: unknown patient or device.
+        ConflictError: the device is revoked.
+        BoundError: the initial settings break the hard bounds or the prescription.
+    """
+    patient = get_patient(db, patient_id)
+    device = DeviceRepository(db).get(device_id)
+    if device is None:
+        raise NotFoundError("device", device_id)
+    if device.revoked_at is not None:
+        raise ConflictError(f"device {device_id} is revoked; register it again")
+    if initial is None:
+        initial = SettingTargets(
+            patient.assistance_left_max * 100, patient.assistance_right_max * 100, patient.gait_speed_min_km_h
+        )
+    check_settings(patient, initial, old=None)
+    now = clock()
+    period_s = gait_period_s(patient.stride_length_m, initial.gait_speed_km_h)
+    session = TherapySessionRepository(db).add(
+        TherapySession(
+            patient_id=patient.id,
+            device_id=device.id,
+            state=SessionState.CREATED,
+            created_by_id=actor.id,
+            created_at=now,
+            requested_assistance_left=initial.assistance_left_pct / 100,
+            requested_assistance_right=initial.assistance_right_pct / 100,
+            requested_gait_period_s=period_s,
+        )
+    )
+    SettingChangeRepository(db).add(
+        SettingChange(
+            session_id=session.id,
+            requested_by_id=actor.id,
+            requested_at=now,
+            state=SettingChangeState.PENDING,
+            old_assistance_left=session.requested_assistance_left,
+            old_assistance_right=session.requested_assistance_right,
+            old_gait_period_s=period_s,
+            requested_assistance_left=session.requested_assistance_left,
+            requested_assistance_right=session.requested_assistance_right,
+            requested_gait_period_s=period_s,
+        )
+    )
+    audit.record(
+        db,
+        clock,
+        action="session.create",
+        target=f"session:{session.id}",
+        outcome="ok",
+        user=actor,
+        session_id=session.id,
+        requested={"patient_id": patient.id, "device_id": device.id, **initial.fields()},
+    )
+    db.commit()
+    return session
+
+
+def _start_payload(db: Session, session: TherapySession) -> dict[str, object]:
+    latest = SettingChangeRepository(db).for_session(session.id)[-1]
+    return settings_payload(latest)
+
+
+def transition(
+    db: Session,
+    clock: Clock,
+    sink: DeviceCommandSink,
+    actor: User,
+    session: TherapySession,
+    action: SessionAction,
+) -> TherapySession:
+    """Starts, pauses or resumes a session, queues the device command, audits and commits.
+
+    START makes the actor the controller; PAUSE and RESUME need the controller.
+
+    Raises:
+        IllegalTransitionError: not allowed from the current state.
+        NotControllerError: PAUSE/RESUME by someone other than the controller.
+        ConflictError: START while the device has another active session.
+    """
+    if action in (SessionAction.STOP, SessionAction.RECOVER):
+        raise ValueError(f"use stop() or recover() for {action.value}")
+    new_state = next_state(session, action)
+    if action in _CONTROLLER_ACTIONS and session.controller_id != actor.id:
+        raise NotControllerError(
+            f"session {session.id} is controlled by user {session.controller_id}; take control first"
+        )
+    old_state = session.state
+    if action == SessionAction.START:
+        _claim_device(db, session)
+        session.controller_id = actor.id
+        session.started_at = clock()
+    session.state = new_state
+    payload = _start_payload(db, session) if action == SessionAction.START else {}
+    sink.send_transition(session.device_id, session.id, _COMMAND_OF_ACTION[action], payload)
+    audit.record(
+        db,
+        clock,
+        action=f"session.{action.value}",
+        target=f"session:{session.id}",
+        outcome="ok",
+        user=actor,
+        session_id=session.id,
+        old={"state": old_state.value},
+        requested={"state": new_state.value},
+    )
+    db.commit()
+    return session
+
+
+def _claim_device(db: Session, session: TherapySession) -> None:
+    other = TherapySessionRepository(db).active_on_device(session.device_id)
+    if other is not None:
+        raise ConflictError(
+            f"device {session.device_id} already runs session {other.id} ({other.state.value}); stop it first"
+        )
+    session.active_device_id = session.device_id
+    try:
+        db.flush()
+    except IntegrityError as error:
+        db.rollback()
+        raise ConflictError(f"device {session.device_id} was just claimed by another session") from error
+
+
+def stop(
+    db: Session, clock: Clock, sink: DeviceCommandSink, actor: User, session: TherapySession
+) -> TherapySession:
+    """STOP: any logged-in role, any state, idempotent; a priority command if the device was in use.
+
+    Returns:
+        The session, STOPPED.
+    """
+    old_state = session.state
+    if old_state in TERMINAL_STATES:
+        outcome = "already_stopped"
+    else:
+        outcome = "ok"
+        session.state = next_state(session, SessionAction.STOP)
+        session.stopped_at = clock()
+        session.active_device_id = None
+        if old_state in ACTIVE_STATES:
+            sink.send_stop(session.device_id, session.id)
+    audit.record(
+        db,
+        clock,
+        action="session.stop",
+        target=f"session:{session.id}",
+        outcome=outcome,
+        user=actor,
+        session_id=session.id,
+        old={"state": old_state.value},
+        requested={"state": SessionState.STOPPED.value},
+    )
+    db.commit()
+    logger.info("session %s stopped by %s (was %s)", session.id, actor.username, old_state.value)
+    return session
+
+
+def take_control(db: Session, clock: Clock, actor: User, session: TherapySession) -> TherapySession:
+    """Hands control of an active session to ``actor`` (therapist or admin), audited.
+
+    Raises:
+        ConflictError: the session is not active (CREATED: whoever starts it controls it).
+    """
+    if actor.role not in (Role.THERAPIST, Role.ADMIN):
+        raise ValueError("only therapists and admins control sessions")
+    if session.state not in ACTIVE_STATES:
+        raise ConflictError(
+            f"session {session.id} is {session.state.value}: control can be taken only while it is active"
+        )
+    old_controller = session.controller_id
+    if old_controller != actor.id:
+        session.controller_id = actor.id
+        audit.record(
+            db,
+            clock,
+            action="session.take_control",
+            target=f"session:{session.id}",
+            outcome="ok",
+            user=actor,
+            session_id=session.id,
+            old={"controller_id": old_controller},
+            requested={"controller_id": actor.id},
+        )
+        db.commit()
+    return session
+
+
+def recover(db: Session, clock: Clock, session: TherapySession) -> TherapySession:
+    """Marks a session found active after a restart as RECOVERED (for the later start-up scan)."""
+    old_state = session.state
+    session.state = next_state(session, SessionAction.RECOVER)
+    audit.record(
+        db,
+        clock,
+        action="session.recover",
+        target=f"session:{session.id}",
+        outcome="ok",
+        actor="system",
+        session_id=session.id,
+        old={"state": old_state.value},
+        requested={"state": session.state.value},
+    )
+    db.commit()
+    return session

@@ -1,0 +1,267 @@
+"""The settings pipeline: hard bounds → prescription → step size, then the outbox and the read-back."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+from sqlalchemy.orm import Session
+
+from server.core.clock import Clock
+from server.db.models import (
+    Device,
+    Patient,
+    SessionState,
+    SettingChange,
+    SettingChangeState,
+    TherapySession,
+    User,
+)
+from server.db.repositories import SettingChangeRepository
+from server.errors import BoundError, ConflictError, NotControllerError, NotFoundError
+from server.schemas.sessions import SettingsAppliedReport
+from server.services import audit
+from server.services.commands import DeviceCommandSink
+from server.services.gait_units import (
+    ASSISTANCE_MAX,
+    ASSISTANCE_MIN,
+    GAIT_PERIOD_MAX_S,
+    GAIT_PERIOD_MIN_S,
+    TOLERANCE,
+    device_speed_bounds_km_h,
+    gait_period_s,
+    speed_km_h,
+)
+
+logger = logging.getLogger(__name__)
+
+MAX_ASSISTANCE_STEP_PCT = 20.0
+"""Largest assistance change per request, in percentage points."""
+MAX_SPEED_STEP_KM_H = 0.5
+"""Largest gait speed change per request, in km/h."""
+SETTABLE_STATES = frozenset({SessionState.RUNNING, SessionState.PAUSED})
+
+
+@dataclass(frozen=True)
+class SettingTargets:
+    """Settings in API units.
+
+    Attributes:
+        assistance_left_pct, assistance_right_pct: assistance in percent, 0-100.
+        gait_speed_km_h: gait speed in km/h.
+    """
+
+    assistance_left_pct: float
+    assistance_right_pct: float
+    gait_speed_km_h: float
+
+    def fields(self) -> dict[str, float]:
+        """The values by API field name."""
+        return {
+            "assistance_left_pct": self.assistance_left_pct,
+            "assistance_right_pct": self.assistance_right_pct,
+            "gait_speed_km_h": self.gait_speed_km_h,
+        }
+
+
+def _bound_error(
+    field: str, value: float, low: float, high: float, kind: str, what: str, unit: str
+) -> BoundError:
+    return BoundError(
+        field,
+        value,
+        {"min": round(low, 3), "max": round(high, 3)},
+        kind,
+        f"{field} must be within {what} [{low:.3g}, {high:.3g}] {unit}, got {value:g}",
+    )
+
+
+def _check_range(field: str, value: float, low: float, high: float, kind: str, what: str) -> None:
+    unit = "km/h" if field == "gait_speed_km_h" else "%"
+    if not low - TOLERANCE <= value <= high + TOLERANCE:
+        raise _bound_error(field, value, low, high, kind, what, unit)
+
+
+def check_device_bounds(patient: Patient, requested: SettingTargets) -> None:
+    """Step 1: the device-wide hard bounds (assistance 0-100 %, gait period 0.9-4 s via stride length).
+
+    Raises:
+        BoundError: kind ``device_bound``.
+    """
+    low_pct, high_pct = ASSISTANCE_MIN * 100, ASSISTANCE_MAX * 100
+    for field in ("assistance_left_pct", "assistance_right_pct"):
+        _check_range(
+            field, requested.fields()[field], low_pct, high_pct, "device_bound", "the device's hard bound"
+        )
+    low, high = device_speed_bounds_km_h(patient.stride_length_m)
+    what = (
+        f"the device's hard bound (gait period {GAIT_PERIOD_MIN_S:g}-{GAIT_PERIOD_MAX_S:g} s "
+        f"at stride length {patient.stride_length_m:.3f} m)"
+    )
+    _check_range("gait_speed_km_h", requested.gait_speed_km_h, low, high, "device_bound", what)
+
+
+def check_prescription(patient: Patient, requested: SettingTargets) -> None:
+    """Step 2: the patient's prescribed bounds.
+
+    Raises:
+        BoundError: kind ``prescription``.
+    """
+    what = f"patient {patient.code}'s prescription"
+    left = (patient.assistance_left_min * 100, patient.assistance_left_max * 100)
+    right = (patient.assistance_right_min * 100, patient.assistance_right_max * 100)
+    _check_range("assistance_left_pct", requested.assistance_left_pct, *left, "prescription", what)
+    _check_range("assistance_right_pct", requested.assistance_right_pct, *right, "prescription", what)
+    speed = (patient.gait_speed_min_km_h, patient.gait_speed_max_km_h)
+    _check_range("gait_speed_km_h", requested.gait_speed_km_h, *speed, "prescription", what)
+
+
+def check_step(old: SettingTargets, requested: SettingTargets) -> None:
+    """Step 3: the per-request step-size limits.
+
+    Raises:
+        BoundError: kind ``step_limit``, with ``bound = {"max_step": ..., "from": old}``.
+    """
+    limits = {
+        "assistance_left_pct": MAX_ASSISTANCE_STEP_PCT,
+        "assistance_right_pct": MAX_ASSISTANCE_STEP_PCT,
+        "gait_speed_km_h": MAX_SPEED_STEP_KM_H,
+    }
+    for field, max_step in limits.items():
+        before, after = old.fields()[field], requested.fields()[field]
+        if abs(after - before) > max_step + TOLERANCE:
+            unit = "km/h" if field == "gait_speed_km_h" else "percentage points"
+            raise BoundError(
+                field,
+                after,
+                {"max_step": max_step, "from": round(before, 6)},
+                "step_limit",
+                f"{field} may change by at most {max_step:g} {unit} per request "
+                f"(from {before:.6g} to {after:g} asked)",
+            )
+
+
+def check_settings(patient: Patient, requested: SettingTargets, old: SettingTargets | None) -> None:
+    """All checks in order: device hard bounds, prescription, then (if ``old``) step size.
+
+    Raises:
+        BoundError: naming the first field and bound broken.
+    """
+    check_device_bounds(patient, requested)
+    check_prescription(patient, requested)
+    if old is not None:
+        check_step(old, requested)
+
+
+def targets_of(session: TherapySession, patient: Patient) -> SettingTargets:
+    """The session's current requested settings in API units."""
+    return SettingTargets(
+        session.requested_assistance_left * 100,
+        session.requested_assistance_right * 100,
+        speed_km_h(patient.stride_length_m, session.requested_gait_period_s),
+    )
+
+
+def _require_controller(session: TherapySession, actor: User) -> None:
+    if session.controller_id != actor.id:
+        raise NotControllerError(
+            f"session {session.id} is controlled by user {session.controller_id}; take control first "
+            f"(POST /sessions/{session.id}/take-control)"
+        )
+
+
+def request_settings(
+    db: Session,
+    clock: Clock,
+    sink: DeviceCommandSink,
+    actor: User,
+    session: TherapySession,
+    patient: Patient,
+    requested: SettingTargets,
+) -> SettingChange:
+    """Checks a settings request from the controller, stores it PENDING, hands it to ``sink``, commits.
+
+    Raises:
+        ConflictError: the session is not RUNNING or PAUSED.
+        NotControllerError: the actor does not control the session.
+        BoundError: a check refused a field.
+    """
+    if session.state not in SETTABLE_STATES:
+        raise ConflictError(
+            f"session {session.id} is {session.state.value}: settings change only while RUNNING or PAUSED"
+        )
+    _require_controller(session, actor)
+    old = targets_of(session, patient)
+    check_settings(patient, requested, old)
+    change = SettingChange(
+        session_id=session.id,
+        requested_by_id=actor.id,
+        requested_at=clock(),
+        state=SettingChangeState.PENDING,
+        old_assistance_left=session.requested_assistance_left,
+        old_assistance_right=session.requested_assistance_right,
+        old_gait_period_s=session.requested_gait_period_s,
+        requested_assistance_left=requested.assistance_left_pct / 100,
+        requested_assistance_right=requested.assistance_right_pct / 100,
+        requested_gait_period_s=gait_period_s(patient.stride_length_m, requested.gait_speed_km_h),
+    )
+    SettingChangeRepository(db).add(change)
+    session.requested_assistance_left = change.requested_assistance_left
+    session.requested_assistance_right = change.requested_assistance_right
+    session.requested_gait_period_s = change.requested_gait_period_s
+    sink.send_settings(session.device_id, session.id, change)
+    audit.record(
+        db,
+        clock,
+        action="session.settings",
+        target=f"setting_change:{change.id}",
+        outcome="pending",
+        user=actor,
+        session_id=session.id,
+        old=old.fields(),
+        requested=requested.fields(),
+    )
+    db.commit()
+    return change
+
+
+def report_applied(
+    db: Session, clock: Clock, device: Device, session: TherapySession, report: SettingsAppliedReport
+) -> SettingChange:
+    """Records the device's read-back of a change: APPLIED, values and time; older pending ones SUPERSEDED.
+
+    Raises:
+        NotFoundError: unknown change, or one of another session; or the session is not on this device.
+    """
+    if session.device_id != device.id:
+        raise NotFoundError("session", session.id)
+    changes = SettingChangeRepository(db)
+    change = changes.get(report.change_id)
+    if change is None or change.session_id != session.id:
+        raise NotFoundError("setting change", report.change_id)
+    now = clock()
+    change.state = SettingChangeState.APPLIED
+    change.applied_assistance_left = report.assistance_left
+    change.applied_assistance_right = report.assistance_right
+    change.applied_gait_period_s = report.gait_period_s
+    change.applied_at = now
+    for older in changes.pending_before(session.id, change.id):
+        older.state = SettingChangeState.SUPERSEDED
+    session.applied_assistance_left = report.assistance_left
+    session.applied_assistance_right = report.assistance_right
+    session.applied_gait_period_s = report.gait_period_s
+    session.applied_at = now
+    applied = report.model_dump(exclude={"change_id"})
+    audit.record(
+        db,
+        clock,
+        action="session.settings_applied",
+        target=f"setting_change:{change.id}",
+        outcome="applied",
+        device=device,
+        session_id=session.id,
+        applied=applied,
+    )
+    db.commit()
+    logger.info("session %s: device %s applied setting change %s", session.id, device.serial, change.id)
+    return change

@@ -1,0 +1,110 @@
+"""Helpers shared by the server tests (imported as ``tests.server.server_helpers``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+
+import httpx
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+
+from server.core.security import hash_password, new_token, token_sha256
+from server.db.models import LoginToken, Role, User
+
+API = "/api/v1"
+PASSWORD = "correct horse battery"
+Headers = dict[str, str]
+
+
+class FakeClock:
+    """A UTC clock that only moves when told to."""
+
+    def __init__(self) -> None:
+        self.now = datetime(2026, 3, 1, 9, 0, tzinfo=UTC)
+
+    def __call__(self) -> datetime:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += timedelta(seconds=seconds)
+
+
+def login(client: TestClient, username: str, password: str = PASSWORD) -> Headers:
+    """Logs in and returns bearer headers; the cookie jar is cleared so tests control auth explicitly."""
+    response = client.post(f"{API}/auth/login", json={"username": username, "password": password})
+    assert response.status_code == 200, response.text
+    client.cookies.clear()
+    return {"Authorization": f"Bearer {response.json()['access_token']}"}
+
+
+@dataclass
+class DeviceHandle:
+    """A registered device: its id and the headers that authenticate as it."""
+
+    id: int
+    headers: Headers
+
+
+def register_device(client: TestClient, admin_headers: Headers, serial: str = "CW2-0001") -> DeviceHandle:
+    response = client.post(f"{API}/devices", json={"name": "Ward 3", "serial": serial}, headers=admin_headers)
+    assert response.status_code == 201, response.text
+    body = response.json()
+    return DeviceHandle(body["id"], {"X-Device-Token": body["token"]})
+
+
+def new_session(
+    client: TestClient, headers: Headers, patient_id: int, device_id: int, **settings: float
+) -> int:
+    body = {"patient_id": patient_id, "device_id": device_id, **settings}
+    response = client.post(f"{API}/sessions", json=body, headers=headers)
+    assert response.status_code == 201, response.text
+    return int(response.json()["id"])
+
+
+def set_settings(
+    client: TestClient, headers: Headers, session_id: int, left: float, right: float, speed: float
+) -> httpx.Response:
+    body = {"assistance_left_pct": left, "assistance_right_pct": right, "gait_speed_km_h": speed}
+    return client.put(f"{API}/sessions/{session_id}/settings", json=body, headers=headers)
+
+
+PATIENT = {
+    "body_mass_kg": 62.0,
+    "height_m": 1.70,
+    "paretic_side": "left",
+    "stride_length_m": 1.2,
+    "assistance_left_min": 0.2,
+    "assistance_left_max": 0.9,
+    "assistance_right_min": 0.0,
+    "assistance_right_max": 0.6,
+    "gait_speed_min_km_h": 1.5,
+    "gait_speed_max_km_h": 3.0,
+}
+"""Stride 1.2 m: the device's hard speed range is 1.08-4.8 km/h (gait period 4.0-0.9 s)."""
+
+
+PASSWORD_HASH = hash_password(PASSWORD)
+"""Hashed once: fixtures skip scrypt (the auth tests exercise the real paths)."""
+
+
+def make_user(app: FastAPI, clock: FakeClock, username: str, role: Role) -> None:
+    with app.state.session_factory() as session:
+        session.add(User(username=username, password_hash=PASSWORD_HASH, role=role, created_at=clock()))
+        session.commit()
+
+
+def token_headers(app: FastAPI, clock: FakeClock, username: str) -> Headers:
+    """Bearer headers for a login session opened directly in the database (no scrypt)."""
+    token = new_token()
+    with app.state.session_factory() as session:
+        user = session.scalars(select(User).where(User.username == username)).one()
+        expires_at = clock() + app.state.settings.token_lifetime
+        session.add(
+            LoginToken(
+                token_sha256=token_sha256(token), user_id=user.id, created_at=clock(), expires_at=expires_at
+            )
+        )
+        session.commit()
+    return {"Authorization": f"Bearer {token}"}

@@ -1,0 +1,106 @@
+"""Patients: pseudonymous codes, stride length, prescriptions inside the device's hard bounds."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from server.services.gait_units import STRIDE_PER_HEIGHT, device_speed_bounds_km_h
+from tests.server.server_helpers import API, PATIENT, Headers, TestClient
+
+
+def _detail(response: Any) -> dict[str, Any]:
+    assert response.status_code == 422, response.text
+    items = response.json()["detail"]
+    assert len(items) >= 1
+    return dict(items[0])
+
+
+def test_a_patient_gets_a_pseudonymous_code_and_no_name_field(
+    client: TestClient, therapist_headers: Headers
+) -> None:
+    response = client.post(f"{API}/patients", json=PATIENT, headers=therapist_headers)
+    assert response.status_code == 201
+    body = response.json()
+    assert body["code"] == "P-2026-0001"
+    assert not any("name" in key for key in body)
+    second = client.post(f"{API}/patients", json=PATIENT, headers=therapist_headers).json()
+    assert second["code"] == "P-2026-0002"
+
+
+def test_stride_length_defaults_to_two_steps_of_0_413_height(
+    client: TestClient, therapist_headers: Headers
+) -> None:
+    body = {**PATIENT, "stride_length_m": None}
+    response = client.post(f"{API}/patients", json=body, headers=therapist_headers)
+    assert response.status_code == 201, response.text
+    assert response.json()["stride_length_m"] == pytest.approx(2 * 0.413 * 1.70)
+    assert pytest.approx(0.826) == STRIDE_PER_HEIGHT
+
+
+def test_speed_bounds_follow_the_device_gait_period_bounds() -> None:
+    low, high = device_speed_bounds_km_h(1.2)
+    assert low == pytest.approx(1.2 / 4.0 * 3.6)
+    assert high == pytest.approx(1.2 / 0.9 * 3.6)
+
+
+def test_assistance_prescription_outside_0_1_is_422_naming_field_and_bound(
+    client: TestClient, therapist_headers: Headers
+) -> None:
+    item = _detail(
+        client.post(
+            f"{API}/patients", json={**PATIENT, "assistance_left_max": 1.2}, headers=therapist_headers
+        )
+    )
+    assert item["loc"] == ["body", "assistance_left_max"]
+    assert item["bound"] == {"le": 1.0}
+    assert "assistance_left_max" in item["msg"] and "1" in item["msg"]
+
+
+def test_speed_prescription_outside_the_device_bound_is_422_with_the_bound(
+    client: TestClient, therapist_headers: Headers
+) -> None:
+    body = {**PATIENT, "gait_speed_max_km_h": 5.0}
+    item = _detail(client.post(f"{API}/patients", json=body, headers=therapist_headers))
+    assert item["loc"] == ["body", "gait_speed_max_km_h"]
+    assert item["type"] == "device_bound"
+    assert item["bound"] == {"min": 1.08, "max": 4.8}
+    assert "[1.080, 4.800] km/h" in item["msg"] and "0.9-4 s" in item["msg"]
+
+
+def test_minimum_above_maximum_is_422(client: TestClient, therapist_headers: Headers) -> None:
+    body = {**PATIENT, "assistance_right_min": 0.7, "assistance_right_max": 0.6}
+    item = _detail(client.post(f"{API}/patients", json=body, headers=therapist_headers))
+    assert item["loc"] == ["body", "assistance_right_min"]
+    assert item["bound"] == {"max": 0.6}
+
+
+def test_update_is_checked_as_a_whole(
+    client: TestClient, therapist_headers: Headers, patient_id: int
+) -> None:
+    url = f"{API}/patients/{patient_id}"
+    item = _detail(client.patch(url, json={"stride_length_m": 0.5}, headers=therapist_headers))
+    assert item["loc"] == ["body", "gait_speed_max_km_h"]  # a 0.5 m stride walks at most 2.0 km/h
+    response = client.patch(
+        url, json={"gait_speed_max_km_h": 2.5, "body_mass_kg": 70}, headers=therapist_headers
+    )
+    assert response.status_code == 200
+    assert response.json()["gait_speed_max_km_h"] == 2.5
+    assert response.json()["body_mass_kg"] == 70
+
+
+def test_viewer_reads_but_cannot_write_patients(
+    client: TestClient, viewer_headers: Headers, patient_id: int
+) -> None:
+    assert client.get(f"{API}/patients/{patient_id}", headers=viewer_headers).status_code == 200
+    assert client.get(f"{API}/patients", headers=viewer_headers).json()["count"] == 1
+    assert client.post(f"{API}/patients", json=PATIENT, headers=viewer_headers).status_code == 403
+    response = client.patch(f"{API}/patients/{patient_id}", json={"height_m": 1.8}, headers=viewer_headers)
+    assert response.status_code == 403
+
+
+def test_unknown_patient_is_404(client: TestClient, viewer_headers: Headers) -> None:
+    response = client.get(f"{API}/patients/42", headers=viewer_headers)
+    assert response.status_code == 404
+    assert response.json() == {"detail": "patient 42 not found"}
