@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from cowalk import __version__
 from cowalk.errors import CowalkError
-from cowalk_cli import bridge, demo, design, sim
+from cowalk_cli import bridge, demo, design, server_cmd, sim
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,6 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     design.register(subparsers)
     sim.register(subparsers)
     bridge.register(subparsers)
+    server_cmd.register(subparsers)
     demo.register(subparsers)
     return parser
 

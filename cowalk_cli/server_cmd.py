@@ -1,0 +1,75 @@
+"""``cowalk serve`` and ``cowalk admin create``: the clinic's server and its first account."""
+
+from __future__ import annotations
+
+import argparse
+import getpass
+import sys
+from pathlib import Path
+
+import uvicorn
+
+from server.core.config import Settings
+from server.db.database import open_database
+from server.errors import ServerError
+from server.main import create_app
+from server.services.accounts import create_admin
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8000
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``serve`` and ``admin`` to the root parser."""
+    serve = subparsers.add_parser("serve", help="run the server alone (API at /api/v1, docs at /docs)")
+    serve.add_argument("--host", default=DEFAULT_HOST, help=f"address to bind (default {DEFAULT_HOST})")
+    serve.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT})")
+    serve.add_argument("--data-dir", type=Path, help="data folder (default $COWALK_DATA_DIR or ./data)")
+    serve.set_defaults(handler=run_serve)
+
+    admin = subparsers.add_parser("admin", help="accounts")
+    commands = admin.add_subparsers(dest="admin_command", required=True, metavar="COMMAND")
+    create = commands.add_parser("create", help="create an admin account (there is no default one)")
+    create.add_argument("--username", required=True)
+    create.add_argument(
+        "--password-stdin",
+        action="store_true",
+        help="read the password from standard input instead of a prompt",
+    )
+    create.add_argument("--data-dir", type=Path, help="data folder (default $COWALK_DATA_DIR or ./data)")
+    create.set_defaults(handler=run_admin_create)
+
+
+def _settings(data_dir: Path | None) -> Settings:
+    settings = Settings() if data_dir is None else Settings(data_dir=data_dir)
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    return settings
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    """Serve the API with uvicorn until Ctrl-C."""
+    app = create_app(_settings(args.data_dir))
+    uvicorn.run(app, host=args.host, port=args.port, log_level="info")
+    return 0
+
+
+def run_admin_create(args: argparse.Namespace) -> int:
+    """Create the first (or another) admin account."""
+    if args.password_stdin:
+        password = sys.stdin.readline().rstrip("\n")
+    else:
+        password = getpass.getpass("password (12 characters or more): ")
+        if getpass.getpass("again: ") != password:
+            print("cowalk: error: the passwords differ", file=sys.stderr)
+            return 2
+    database = open_database(_settings(args.data_dir))
+    try:
+        with database.session_factory() as db:
+            create_admin(db, args.username, password)
+    except (ServerError, ValueError) as exc:
+        print(f"cowalk: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        database.engine.dispose()
+    print(f"admin {args.username!r} created")
+    return 0
