@@ -64,7 +64,10 @@ def test_assistance_and_gait_period_written_by_sdo_are_requested_and_applied(
     deadline = running.cycle_count + 2000
     while node.sdo[lay.OBJ_APPLIED][3].raw != 1600:  # the period applies at the next heel strike
         assert running.cycle_count < deadline
-    assert node.sdo[lay.OBJ_APPLIED][1].raw < first
+    # The assistance keeps ramping down (0.2 per mille per ms); the heel strike may come within a few ms.
+    deadline = running.cycle_count + 200
+    while node.sdo[lay.OBJ_APPLIED][1].raw >= first:
+        assert running.cycle_count < deadline
     assert node.sdo[lay.OBJ_APPLIED][2].raw == 1000  # the left leg kept its setting
 
 
