@@ -5,12 +5,18 @@ UV_VERSION := 0.13.8
 UV := $(shell command -v uv 2>/dev/null || echo "python3 -m uv")
 RUN := $(UV) run --locked
 
+MCAP_CHECK := tools/mcap_check
+
 .PHONY: setup demo test lint typecheck format unit bench clean
 
-## setup: install uv and every Python dependency from the lock (idempotent)
-setup:
+## setup: install uv, every Python dependency from the lock, and the Node MCAP reader (idempotent)
+setup: $(MCAP_CHECK)/node_modules/.package-lock.json
 	@$(UV) --version >/dev/null 2>&1 || python3 -m pip install --quiet "uv==$(UV_VERSION)"
 	$(UV) sync --locked --quiet
+
+# An independent MCAP reader (@mcap/core) for the recording tests; reinstalled when its lock changes.
+$(MCAP_CHECK)/node_modules/.package-lock.json: $(MCAP_CHECK)/package-lock.json
+	npm ci --prefix $(MCAP_CHECK) --no-audit --no-fund --ignore-scripts --loglevel=error
 
 ## demo: the main job (today: the pulley-ratio design tool; later server + simulated orthosis + dashboard)
 demo: setup
@@ -39,4 +45,4 @@ bench: setup
 	$(RUN) python -m benchmarks
 
 clean:
-	rm -rf .venv .pytest_cache .mypy_cache .ruff_cache build dist
+	rm -rf .venv .pytest_cache .mypy_cache .ruff_cache build dist $(MCAP_CHECK)/node_modules

@@ -1,8 +1,9 @@
 """Command-line entry functions of the bridge (wired into ``cowalk bridge`` by ``cowalk_cli``).
 
 ``run`` streams live: ``--can SPEC`` (see ``bus_factory``) or ``--replay FILE [--pace]``, optionally
-``--record FILE``, with a one-line status on stderr (at most twice a second) until SIGINT or the end of
-the replay. ``busload`` prints the computed per-bus budget.
+``--record FILE`` and ``--server URL --device-token TOKEN`` (a ``ServerLink`` runs beside the status
+line), with a one-line status on stderr (at most twice a second) until SIGINT or the end of the replay.
+``busload`` prints the computed per-bus budget.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from cowalk.can_layout import BUS_LOAD_LIMIT, computed_bus_loads
 from device_bridge.bridge import Bridge
 from device_bridge.errors import BridgeError
 from device_bridge.replay import replay
+from device_bridge.server_link import ServerLink
 
 STATUS_REFRESH_S = 0.5
 """The live status line is redrawn at most this often (2/s)."""
@@ -34,6 +36,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--replay", metavar="FILE", help="decode a recorded .blf/.log/.log.gz/.asc file")
     parser.add_argument("--pace", action="store_true", help="replay at the recorded rate")
     parser.add_argument("--record", metavar="FILE", help="record raw CAN of both buses (.blf, .log.gz, ...)")
+    parser.add_argument(
+        "--server",
+        metavar="URL",
+        help="stream to the server's link, e.g. ws://127.0.0.1:8000/api/v1/devices/link",
+    )
+    parser.add_argument("--device-token", metavar="TOKEN", help="the device token shown at registration")
 
 
 def run(args: argparse.Namespace, stream: TextIO | None = None) -> int:
@@ -58,7 +66,11 @@ def run(args: argparse.Namespace, stream: TextIO | None = None) -> int:
             return _run_replay(args.replay, bool(args.pace), stop, out)
         if args.can is None:
             raise BridgeError("expected --can SPEC or --replay FILE")
-        return _run_live(args.can, args.record, stop, out)
+        server = getattr(args, "server", None)
+        token = getattr(args, "device_token", None)
+        if (server is None) != (token is None):
+            raise BridgeError("--server and --device-token go together")
+        return _run_live(args.can, args.record, stop, out, server, token)
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
@@ -68,14 +80,34 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def _run_live(spec: str, record: str | None, stop: threading.Event, out: TextIO) -> int:
+def _run_live(
+    spec: str,
+    record: str | None,
+    stop: threading.Event,
+    out: TextIO,
+    server: str | None = None,
+    token: str | None = None,
+) -> int:
     with Bridge.open(spec, record=record) as bridge:
         bridge.start()
-        while not stop.wait(STATUS_REFRESH_S):
-            _show(out, bridge.status().line())
+        link = ServerLink(bridge, server, token) if server is not None and token is not None else None
+        if link is not None:
+            link.start()
+        try:
+            while not stop.wait(STATUS_REFRESH_S):
+                _show(out, bridge.status().line() + ("" if link is None else _link_text(link)))
+        finally:
+            if link is not None:
+                link.close()
         bridge.stop()
         _show(out, bridge.status().line(), end="\n")
     return 0
+
+
+def _link_text(link: ServerLink) -> str:
+    stats = link.stats
+    state = "up" if stats.connected else "DOWN"
+    return f" | server {state} sent {stats.samples_sent} dropped {stats.samples_dropped}"
 
 
 def _run_replay(path: str, pace: bool, stop: threading.Event, out: TextIO) -> int:

@@ -11,10 +11,26 @@ from fastapi.middleware.cors import CORSMiddleware
 
 from server.api.deps import CommandSinkFactory
 from server.api.errors import install_error_handlers
-from server.api.routes import alarms, audit, auth, devices, patients, sessions, users
+from server.api.routes import (
+    alarms,
+    audit,
+    auth,
+    devices,
+    live,
+    patients,
+    recordings,
+    reports,
+    sessions,
+    users,
+)
 from server.core.clock import Clock, utc_now
 from server.core.config import API_V1_PREFIX, Settings
 from server.db.database import open_database
+from server.device_link import routes as device_link
+from server.device_link.supervisor import LinkSupervisor
+from server.live.hub import TelemetryHub
+from server.recording.service import REPORTS_DIRNAME, RecordingService
+from server.recording.store import RECORDINGS_DIRNAME, LocalRecordingStore
 from server.schemas.common import ERROR_RESPONSES
 from server.services.commands import OutboxCommandSink
 
@@ -24,7 +40,19 @@ logger = logging.getLogger(__name__)
 def api_router() -> APIRouter:
     """All resource routers under ``/api/v1``, each documenting the shared error answers."""
     router = APIRouter(prefix=API_V1_PREFIX, responses=ERROR_RESPONSES)
-    for module in (auth, users, patients, devices, sessions, alarms, audit):
+    for module in (
+        auth,
+        users,
+        patients,
+        devices,
+        sessions,
+        alarms,
+        audit,
+        device_link,
+        live,
+        recordings,
+        reports,
+    ):
         router.include_router(module.router)
     return router
 
@@ -43,8 +71,9 @@ def create_app(
         command_sink_factory: builds the per-request ``DeviceCommandSink`` (default: the outbox table).
 
     Returns:
-        The app; ``app.state`` holds ``settings``, ``engine``, ``session_factory``, ``clock`` and
-        ``command_sink_factory``.
+        The app; ``app.state`` holds ``settings``, ``engine``, ``session_factory``, ``clock``,
+        ``command_sink_factory``, ``hub`` (the ``TelemetryHub``), ``device_links`` (``LinkSupervisor``) and
+        ``recordings`` (``RecordingService``: session recordings and reports).
     """
     settings = settings or Settings()
     database = open_database(settings)
@@ -52,7 +81,10 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        _app.state.recordings.recover_after_restart(_app.state.session_factory, clock)
         yield
+        _app.state.recordings.close_all()
+        _app.state.device_links.close()
         engine.dispose()
 
     app = FastAPI(title="COWALK-Mobile 2 server", version="0.1.0", lifespan=lifespan, docs_url="/docs")
@@ -61,6 +93,15 @@ def create_app(
     app.state.session_factory = database.session_factory
     app.state.clock = clock
     app.state.command_sink_factory = command_sink_factory
+    app.state.hub = TelemetryHub()
+    app.state.device_links = LinkSupervisor(app.state.hub, database.session_factory, clock)
+    recordings_store = LocalRecordingStore(settings.data_dir / RECORDINGS_DIRNAME)
+    app.state.recordings = RecordingService(
+        app.state.hub,
+        recordings_store,
+        settings.data_dir / REPORTS_DIRNAME,
+        session_factory=database.session_factory,
+    )
     if settings.allowed_origins:
         app.add_middleware(
             CORSMiddleware,

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Path, Query, Request
 
 from server.api.deps import ClockDep, CommandSinkDep, CurrentUser, DeviceAuth, SessionDep, TherapistUser
 from server.api.presenters import change_public, session_public
-from server.db.models import SessionState, TherapySession
+from server.db.models import AlarmSeverity, SessionState, TherapySession
 from server.db.repositories import SettingChangeRepository, TherapySessionRepository
+from server.errors import ServerError
+from server.recording.service import session_info
 from server.schemas.common import MAX_ID
 from server.schemas.sessions import (
     SessionCreate,
@@ -20,12 +23,17 @@ from server.schemas.sessions import (
     SettingsAppliedReport,
     SettingsUpdate,
 )
-from server.services import sessions, setting_changes
+from server.services import alarms, sessions, setting_changes
 from server.services.patients import get_patient
 from server.services.sessions import SessionAction
 from server.services.setting_changes import SettingTargets
 
+logger = logging.getLogger(__name__)
+
 router = APIRouter(prefix="/sessions", tags=["sessions"])
+
+RECORDER_ALARM_CODE = 0xFF10
+"""Server alarm: the session's recording could not start (the session runs; nothing is recorded)."""
 
 SessionId = Annotated[int, Path(ge=1, le=MAX_ID)]
 FilterId = Annotated[int | None, Query(ge=1, le=MAX_ID)]
@@ -100,10 +108,32 @@ def _transition(
 
 @router.post("/{session_id}/start")
 def start_session(
-    session_id: SessionId, db: SessionDep, clock: ClockDep, sink: CommandSinkDep, user: TherapistUser
+    request: Request,
+    session_id: SessionId,
+    db: SessionDep,
+    clock: ClockDep,
+    sink: CommandSinkDep,
+    user: TherapistUser,
 ) -> SessionPublic:
-    """CREATED → RUNNING; the caller becomes the controlling therapist."""
-    return _transition(db, clock, sink, user, session_id, SessionAction.START)
+    """CREATED → RUNNING; the caller becomes the controlling therapist and the recording starts."""
+    session = sessions.transition(
+        db, clock, sink, user, sessions.get_session(db, session_id), SessionAction.START
+    )
+    try:
+        request.app.state.recordings.start(session_info(db, session))
+    except (ServerError, OSError) as exc:
+        # The therapy goes on (the device is supervised without us); the missing recording is an alarm.
+        logger.error("session %s: the recording did not start: %s", session.id, exc)
+        alarms.raise_server_alarm(
+            db,
+            clock,
+            code=RECORDER_ALARM_CODE,
+            text=f"This session is not being recorded: {exc}",
+            severity=AlarmSeverity.WARNING,
+            device_id=session.device_id,
+            session_id=session.id,
+        )
+    return session_public(db, session)
 
 
 @router.post("/{session_id}/pause")
@@ -124,10 +154,22 @@ def resume_session(
 
 @router.post("/{session_id}/stop")
 def stop_session(
-    session_id: SessionId, db: SessionDep, clock: ClockDep, sink: CommandSinkDep, user: CurrentUser
+    request: Request,
+    session_id: SessionId,
+    db: SessionDep,
+    clock: ClockDep,
+    sink: CommandSinkDep,
+    user: CurrentUser,
 ) -> SessionPublic:
-    """STOP: any logged-in role, from any state; stopping a stopped session returns it unchanged."""
+    """STOP: any logged-in role, from any state; stopping a stopped session returns it unchanged.
+
+    The recording is finished after the state change is committed (idempotent as well).
+    """
     session = sessions.stop(db, clock, sink, user, sessions.get_session(db, session_id))
+    try:
+        request.app.state.recordings.stop(session.id)
+    except (ServerError, OSError):
+        logger.exception("session %s: finishing the recording failed", session.id)
     return session_public(db, session)
 
 

@@ -1,0 +1,211 @@
+"""Session recording and report: MB per 30 min, write cost, against per-sample JSON; export and report time.
+
+Figures from 60 s of simulated 1 kHz samples, extrapolated to a 30-minute session. The baseline is the raw
+``mcap`` writer with one full-precision JSON message per sample on each of 6 channels (zstd chunks).
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import numpy as np
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from mcap.writer import CompressionType, Writer
+
+from benchmarks.common import report
+from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
+from cowalk.simulator.telemetry import COLUMNS
+from server.core.config import Settings
+from server.core.security import new_token, token_sha256
+from server.db.models import LoginToken, Role, User
+from server.live.hub import SampleBlock, TelemetryHub
+from server.main import create_app
+from server.recording.recorder import SessionInfo, SessionRecorder
+from server.reports.accumulator import LegStrideArrays, StrideAccumulator, StrideArrays
+from server.reports.presenter import report_json
+
+SIMULATED_S = 60
+SESSION_S = 30 * 60
+LINK_BLOCK_SAMPLES = 20
+AIM_MB_PER_SESSION = 300.0
+AIM_REPORT_S = 5.0
+GAIT_PERIOD_S = 1.41
+BASELINE_GROUPS = 6
+
+
+def _samples() -> np.ndarray:
+    return SimulatedOrthosis(SimulationConfig(seed=11)).run(SIMULATED_S * 1000).samples
+
+
+def _record(rows: np.ndarray, path: Path) -> float:
+    """Our recorder fed through the hub; seconds from the first block to the closed file."""
+    recorder = SessionRecorder(path.open("wb"), SessionInfo(1, 1), max_queue_items=10**6)
+    hub = TelemetryHub()
+    started = time.perf_counter()
+    recorder.start()
+    hub.subscribe(recorder, device_id=1)
+    for start in range(0, rows.shape[0], LINK_BLOCK_SAMPLES):
+        hub.publish_samples(1, SampleBlock(COLUMNS, rows[start : start + LINK_BLOCK_SAMPLES]))
+    recorder.close()
+    return time.perf_counter() - started
+
+
+def _record_per_sample_json(rows: np.ndarray, path: Path) -> float:
+    """The baseline: one JSON message per sample per channel, 6 channels."""
+    groups = np.array_split(np.arange(len(COLUMNS)), BASELINE_GROUPS)
+    started = time.perf_counter()
+    with path.open("wb") as stream:
+        writer = Writer(stream, compression=CompressionType.ZSTD)
+        writer.start()
+        schema = writer.register_schema("sample", "jsonschema", b'{"type":"object"}')
+        channels = [writer.register_channel(f"/group{i}", "json", schema) for i in range(BASELINE_GROUPS)]
+        names = [[COLUMNS[i] for i in group] for group in groups]
+        for row, log_ns in zip(rows.tolist(), (rows[:, 0] * 1e9).astype(np.int64).tolist(), strict=True):
+            for channel, group, keys in zip(channels, groups, names, strict=True):
+                sample = dict(zip(keys, (row[i] for i in group), strict=True))
+                payload = json.dumps(sample, separators=(",", ":")).encode()
+                writer.add_message(channel, log_ns, payload, log_ns)
+        writer.finish()  # type: ignore[no-untyped-call]
+    return time.perf_counter() - started
+
+
+def _admin_headers(app: FastAPI) -> dict[str, str]:
+    token = new_token()
+    now = datetime.now(UTC)
+    with app.state.session_factory() as db:
+        user = User(username="bench", password_hash="x", role=Role.ADMIN, created_at=now)
+        db.add(user)
+        db.flush()
+        db.add(
+            LoginToken(
+                token_sha256=token_sha256(token),
+                user_id=user.id,
+                created_at=now,
+                expires_at=now + timedelta(hours=1),
+            )
+        )
+        db.commit()
+    return {"Authorization": f"Bearer {token}"}
+
+
+def _export_s(recording: Path, copies: int) -> tuple[float, int]:
+    """Seconds to download a session file of ``copies`` × the recording's bytes through the API."""
+    with tempfile.TemporaryDirectory() as folder:
+        app = create_app(Settings(data_dir=Path(folder)))
+        headers = _admin_headers(app)
+        with TestClient(app) as client:
+            device = client.post(
+                "/api/v1/devices", json={"name": "b", "serial": "B-1"}, headers=headers
+            ).json()
+            patient = client.post("/api/v1/patients", json=_PATIENT, headers=headers).json()
+            session = client.post(
+                "/api/v1/sessions",
+                json={"patient_id": patient["id"], "device_id": device["id"]},
+                headers=headers,
+            ).json()
+            target = Path(folder) / "recordings" / f"session-{session['id']}.mcap"
+            target.parent.mkdir(parents=True, exist_ok=True)
+            data = recording.read_bytes()
+            with target.open("wb") as stream:  # byte volume of a 30-minute file (ends with the footer magic)
+                for _ in range(copies):
+                    stream.write(data)
+            started = time.perf_counter()
+            response = client.get(f"/api/v1/sessions/{session['id']}/export", headers=headers)
+            elapsed = time.perf_counter() - started
+            size = len(response.content)
+        app.state.engine.dispose()
+    return elapsed, size
+
+
+_PATIENT = {
+    "body_mass_kg": 62.0,
+    "height_m": 1.70,
+    "paretic_side": "left",
+    "stride_length_m": 1.2,
+    "assistance_left_min": 0.2,
+    "assistance_left_max": 0.9,
+    "assistance_right_min": 0.0,
+    "assistance_right_max": 0.6,
+    "gait_speed_min_km_h": 1.5,
+    "gait_speed_max_km_h": 3.0,
+}
+
+
+def _report_s(rows: np.ndarray) -> tuple[float, float]:
+    """(accumulator cost in s per s of data, seconds to build a 30-minute session's report JSON)."""
+    accumulator = StrideAccumulator()
+    started = time.perf_counter()
+    for start in range(0, rows.shape[0], LINK_BLOCK_SAMPLES):
+        accumulator.add(SampleBlock(COLUMNS, rows[start : start + LINK_BLOCK_SAMPLES]))
+    add_s = (time.perf_counter() - started) / SIMULATED_S
+    strides = round(SESSION_S / GAIT_PERIOD_S)
+    legs = {}
+    for leg, item in accumulator.snapshot().legs.items():
+        reps = -(-strides // item.matrices.shape[0])
+        legs[leg] = LegStrideArrays(
+            matrices=np.tile(item.matrices, (reps, 1, 1))[:strides],
+            window=np.tile(item.window, (reps, 1))[:strides],
+            closing=np.tile(item.closing, (reps, 1))[:strides],
+            contiguous=np.ones(strides, dtype=bool),
+        )
+    started = time.perf_counter()
+    json.dumps(report_json(StrideArrays(legs).report()))
+    return add_s, time.perf_counter() - started
+
+
+def run() -> None:
+    """Print the recording and report figures."""
+    rows = _samples()
+    scale = SESSION_S / SIMULATED_S
+    with tempfile.TemporaryDirectory() as folder:
+        ours, baseline = Path(folder) / "ours.mcap", Path(folder) / "baseline.mcap"
+        ours_s = _record(rows, ours)
+        baseline_s = _record_per_sample_json(rows, baseline)
+        ours_mb = ours.stat().st_size * scale / 1e6
+        baseline_mb = baseline.stat().st_size * scale / 1e6
+        report(
+            "recording size per 30-min session",
+            f"{ours_mb:.0f} MB",
+            f"<= {AIM_MB_PER_SESSION:g} MB",
+            AIM_MB_PER_SESSION / ours_mb,
+        )
+        size_ratio = baseline_mb / ours_mb
+        report(
+            f"  vs per-sample JSON: {baseline_mb:.0f} MB",
+            f"{size_ratio:.1f}x smaller",
+            ">= 2x",
+            size_ratio / 2,
+        )
+        ours_ms, baseline_ms = ours_s / SIMULATED_S * 1e3, baseline_s / SIMULATED_S * 1e3
+        report("recording write cost per s of data", f"{ours_ms:.1f} ms", "<= 50 ms", 50.0 / ours_ms)
+        time_ratio = baseline_ms / ours_ms
+        report(
+            f"  vs per-sample JSON: {baseline_ms:.0f} ms",
+            f"{time_ratio:.1f}x faster",
+            ">= 2x",
+            time_ratio / 2,
+        )
+        export_s, size = _export_s(ours, round(scale))
+        report(
+            f"export of a 30-min-size file ({size / 1e6:.0f} MB)",
+            f"{export_s:.2f} s",
+            "<= 10 s",
+            10.0 / export_s,
+        )
+    add_s, report_s = _report_s(rows)
+    report("report accumulator cost per s of data", f"{add_s * 1e3:.2f} ms", "<= 10 ms", 10e-3 / add_s)
+    report(
+        "report of a 30-min session (JSON)",
+        f"{report_s * 1e3:.0f} ms",
+        f"<= {AIM_REPORT_S:g} s",
+        AIM_REPORT_S / report_s,
+    )
+
+
+if __name__ == "__main__":
+    run()

@@ -1,0 +1,59 @@
+"""``/api/v1/sessions/{id}/live``: a session's telemetry and events for browsers, over a WebSocket.
+
+Refused before ``accept`` with close code 1008 (HTTP 403 on the wire) for a foreign ``Origin``, a missing or
+invalid login token, or an unknown session (see ``server.live.access``). Messages (JSON text): ``hello``
+{session_id, device_id, columns, rate_hz, link}; ``telemetry`` {t, values{column: number|null}} at most
+50 Hz, each the newest sample (a slow client skips frames); events as the device link publishes them
+(``settings_applied``, ``alarm``, ``link``, ``status``, ``command_acked``/``command_failed``) plus
+``stride`` {leg, t}; ``heartbeat`` {server_time_s, link, skipped} every second.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Annotated
+
+from fastapi import APIRouter, Path, WebSocket
+from starlette.concurrency import run_in_threadpool
+from starlette.websockets import WebSocketDisconnect
+
+from server.device_link.supervisor import LinkSupervisor
+from server.live.access import login_token, origin_allowed, viewer_device
+from server.live.hub import TelemetryHub
+from server.live.stream import serve_viewer
+from server.schemas.common import MAX_ID
+
+logger = logging.getLogger(__name__)
+
+router = APIRouter(prefix="/sessions", tags=["live"])
+
+CLOSE_POLICY = 1008
+
+
+@router.websocket("/{session_id}/live")
+async def live_session(websocket: WebSocket, session_id: Annotated[int, Path(ge=1, le=MAX_ID)]) -> None:
+    """Watch a session live (any logged-in role)."""
+    state = websocket.app.state
+    if not origin_allowed(websocket, state.settings.allowed_origins):
+        logger.warning("live stream refused: foreign origin %s", websocket.headers.get("origin"))
+        await websocket.close(code=CLOSE_POLICY, reason="origin not allowed")
+        return
+    found = await run_in_threadpool(
+        viewer_device, state.session_factory, state.clock, login_token(websocket), session_id
+    )
+    if isinstance(found, str):
+        await websocket.close(code=CLOSE_POLICY, reason=found[:120])
+        return
+    _user_id, device_id = found
+    supervisor: LinkSupervisor = state.device_links
+    hub: TelemetryHub = state.hub
+
+    def link_state() -> str | None:
+        link = supervisor.state(device_id)
+        return None if link is None else link.value
+
+    await websocket.accept()
+    try:
+        await serve_viewer(websocket, hub, device_id, session_id, link_state)
+    except (WebSocketDisconnect, RuntimeError, OSError) as error:
+        logger.debug("live viewer of session %s left: %r", session_id, error)

@@ -1,0 +1,236 @@
+"""``LinkSupervisor``: which bridges are connected, their counters, and the "device link silent" alarm.
+
+A device is CONNECTED while a link is open and frames arrive. When nothing (telemetry, status, pong,
+anything) has arrived for ``lost_timeout_s`` — connection open but silent, or closed and not back — it
+becomes LOST once: a CRITICAL server alarm is stored and a ``link`` event goes to the hub. A new
+connection (its ``hello``) makes it CONNECTED again, with ``restored: true`` in the event; the stored
+alarm stays until a person acknowledges it. The watchdog runs on its own thread because raising the alarm
+writes to the database.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from server.core.clock import Clock
+from server.device_link import store
+from server.device_link.store import DeviceRef, SessionFactory
+from server.live.hub import TelemetryHub
+
+logger = logging.getLogger(__name__)
+
+KEEPALIVE_S = 1.0
+"""The server pings the bridge this often, in s (given to the bridge in ``welcome``)."""
+LINK_LOST_TIMEOUT_S = 3.0
+"""Nothing from a bridge for this long (3 missed pings) and its device is LOST, in s."""
+WATCHDOG_PERIOD_S = 0.1
+"""The watchdog looks at every device this often, in s."""
+
+
+class LinkState(enum.StrEnum):
+    """A device's link as the server sees it."""
+
+    CONNECTED = "connected"
+    DISCONNECTED = "disconnected"
+    """Closed, not yet silent for ``lost_timeout_s`` (a reconnect may still come in time)."""
+    LOST = "lost"
+
+
+@dataclass
+class LinkCounters:
+    """What one device's links did since the server started.
+
+    Attributes:
+        batches: telemetry batches published to the hub.
+        samples: samples in them.
+        decode_errors: binary frames refused (not a valid batch for the announced columns).
+        protocol_errors: text frames refused (bad JSON, unknown type, bad fields).
+        sequence_gaps: times a batch's sequence number was not the previous one + 1.
+        lost_batches: batches missing according to those gaps.
+        connections: links opened.
+        lost: times the device became LOST.
+    """
+
+    batches: int = 0
+    samples: int = 0
+    decode_errors: int = 0
+    protocol_errors: int = 0
+    sequence_gaps: int = 0
+    lost_batches: int = 0
+    connections: int = 0
+    lost: int = 0
+
+
+@dataclass
+class _Record:
+    device: DeviceRef
+    state: LinkState
+    last_rx_s: float
+    generation: int
+    counters: LinkCounters = field(default_factory=LinkCounters)
+    status: dict[str, Any] | None = None
+
+
+class LinkSupervisor:
+    """Connected devices and the silent-link watchdog (one per app, ``app.state.device_links``).
+
+    Args:
+        hub: where link events go.
+        session_factory: the app's database sessions (for the alarm).
+        clock: the UTC clock of stored rows.
+        keepalive_s: ping interval, in s.
+        lost_timeout_s: silence after which a device is LOST, in s.
+        monotonic: the timeout clock in s (tests may pass their own and call ``check``).
+    """
+
+    def __init__(
+        self,
+        hub: TelemetryHub,
+        session_factory: SessionFactory,
+        clock: Clock,
+        *,
+        keepalive_s: float = KEEPALIVE_S,
+        lost_timeout_s: float = LINK_LOST_TIMEOUT_S,
+        monotonic: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.hub = hub
+        self.session_factory = session_factory
+        self.clock = clock
+        self.keepalive_s = keepalive_s
+        self.lost_timeout_s = lost_timeout_s
+        self.monotonic = monotonic
+        self._lock = threading.Lock()
+        self._records: dict[int, _Record] = {}
+        self._generation = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # -- what connections report -------------------------------------------------------------------
+
+    def connected(self, device: DeviceRef) -> int:
+        """A link of ``device`` said hello; returns its generation (newer links replace older ones)."""
+        with self._lock:
+            self._generation += 1
+            record = self._records.get(device.id)
+            restored = record is not None and record.state is LinkState.LOST
+            if record is None:
+                record = _Record(device, LinkState.CONNECTED, self.monotonic(), self._generation)
+                self._records[device.id] = record
+            record.state, record.last_rx_s, record.generation = (
+                LinkState.CONNECTED,
+                self.monotonic(),
+                self._generation,
+            )
+            record.counters.connections += 1
+            generation = self._generation
+        self._ensure_watchdog()
+        logger.info("device %s linked (restored after loss: %s)", device.serial, restored)
+        self.hub.publish_event(device.id, {"type": "link", "state": "connected", "restored": restored})
+        return generation
+
+    def seen(self, device_id: int) -> None:
+        """Something arrived from the device's current link."""
+        with self._lock:
+            record = self._records.get(device_id)
+            if record is not None:
+                record.last_rx_s = self.monotonic()
+
+    def is_current(self, device_id: int, generation: int) -> bool:
+        """Whether ``generation`` is the device's newest link."""
+        with self._lock:
+            record = self._records.get(device_id)
+            return record is not None and record.generation == generation
+
+    def disconnected(self, device_id: int, generation: int) -> None:
+        """A link closed; the device stays watched until it reconnects or is LOST."""
+        with self._lock:
+            record = self._records.get(device_id)
+            if record is None or record.generation != generation or record.state is not LinkState.CONNECTED:
+                return
+            record.state = LinkState.DISCONNECTED
+        logger.info("device %s link closed", record.device.serial)
+        self.hub.publish_event(device_id, {"type": "link", "state": "disconnected"})
+
+    def set_status(self, device_id: int, status: dict[str, Any]) -> None:
+        """Keep the bridge's latest status snapshot."""
+        with self._lock:
+            record = self._records.get(device_id)
+            if record is not None:
+                record.status = status
+
+    # -- what others read --------------------------------------------------------------------------
+
+    def state(self, device_id: int) -> LinkState | None:
+        """The device's link state (None: never linked since the server started)."""
+        with self._lock:
+            record = self._records.get(device_id)
+            return None if record is None else record.state
+
+    def counters(self, device_id: int) -> LinkCounters:
+        """The device's counters (a live object: the link updates it)."""
+        with self._lock:
+            record = self._records.get(device_id)
+            return LinkCounters() if record is None else record.counters
+
+    def status(self, device_id: int) -> dict[str, Any] | None:
+        """The bridge's latest status snapshot, if any."""
+        with self._lock:
+            record = self._records.get(device_id)
+            return None if record is None else record.status
+
+    # -- the watchdog ------------------------------------------------------------------------------
+
+    def check(self, now_s: float | None = None) -> list[int]:
+        """Mark every device silent for ``lost_timeout_s`` LOST (alarm + event, once); returns their ids."""
+        now = self.monotonic() if now_s is None else now_s
+        with self._lock:
+            silent = [
+                record
+                for record in self._records.values()
+                if record.state is not LinkState.LOST and now - record.last_rx_s > self.lost_timeout_s
+            ]
+            for record in silent:
+                record.state = LinkState.LOST
+                record.counters.lost += 1
+        for record in silent:
+            self._raise_lost(record, now - record.last_rx_s)
+        return [record.device.id for record in silent]
+
+    def _raise_lost(self, record: _Record, silent_s: float) -> None:
+        logger.warning("device %s link silent for %.1f s: LOST", record.device.serial, silent_s)
+        event: dict[str, Any] = {"type": "link", "state": "lost", "silent_s": round(silent_s, 3)}
+        try:
+            alarm_id, session_id = store.raise_link_silent(
+                self.session_factory, self.clock, record.device, silent_s
+            )
+            event |= {"alarm_id": alarm_id, "session_id": session_id}
+        except Exception:
+            logger.exception("could not store the link-silent alarm of device %s", record.device.serial)
+        self.hub.publish_event(record.device.id, event)
+
+    def _ensure_watchdog(self) -> None:
+        with self._lock:
+            if self._thread is not None or self._stop.is_set():
+                return
+            self._thread = threading.Thread(target=self._watch, name="device-link-watchdog", daemon=True)
+            self._thread.start()
+
+    def _watch(self) -> None:
+        while not self._stop.wait(WATCHDOG_PERIOD_S):
+            try:
+                self.check()
+            except Exception:
+                logger.exception("device link watchdog failed")
+
+    def close(self) -> None:
+        """Stop the watchdog thread (at app shutdown)."""
+        self._stop.set()
+        thread = self._thread
+        if thread is not None:
+            thread.join(timeout=2.0)

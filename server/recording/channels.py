@@ -1,0 +1,325 @@
+"""The MCAP channel layout of a session recording and its JSON Schemas, generated in one place.
+
+Full-rate samples are split by column name into four groups; each group is one channel whose messages
+hold ``BLOCK_SAMPLES`` consecutive samples as column arrays of delta-coded integer counts: value_i =
+quantum × (c_0 + c_1 + ... + c_i) over the non-null entries (null: no value). The quantum of each column
+is in the message and in the schema, and is at least 100 times finer than the device's sensors (joint
+encoders resolve 1e-4 rad, we keep 1e-6 rad). Integers are a third shorter than float text and encode
+3× faster; deltas of smooth 1 kHz signals are short, and zstd packs them 30 % tighter again. Each
+group also has a 50 Hz review channel with one sample per message in SI floats (Foxglove Plot-friendly),
+``/tf`` carries 3D poses (``foxglove.FrameTransforms``) at 30 Hz, and events have their own channels.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+SAMPLE_PERIOD_NS = 1_000_000
+"""Device sample period (1 kHz), in ns."""
+BLOCK_SAMPLES = 100
+BLOCK_CODING = "delta"
+"""How block counts are coded: the first count, then differences (sum them to decode)."""
+"""Samples per full-rate message (0.1 s of data)."""
+REVIEW_DECIMATION = 20
+"""Every 20th sample goes to the review channels: 50 Hz at 1 kHz."""
+
+POSE_DECIMATION = 33
+"""Every 33rd sample goes to ``/tf``: 30.3 Hz at 1 kHz (3D view)."""
+POSES_TOPIC = "/tf"
+THIGH_LENGTH_M = 0.42
+"""Hip to knee used for the 3D poses, m (a display default: poses are for viewing, not analysis)."""
+HIP_HALF_WIDTH_M = 0.12
+"""Lateral distance of each hip joint from the torso frame's origin, m."""
+
+GROUPS = ("joints", "pulleys", "feet", "torso_gait")
+"""Column groups, each one full-rate channel ``/<group>`` and one review channel ``/review/<group>``."""
+
+GAIT_EVENTS_TOPIC = "/gait_events"
+SETTINGS_TOPIC = "/settings"
+SETTING_CHANGES_TOPIC = "/setting_changes"
+ALARMS_TOPIC = "/alarms"
+RECORDER_TOPIC = "/recorder"
+EVENTS_TOPIC = "/events"
+EVENT_TOPICS = (
+    GAIT_EVENTS_TOPIC,
+    SETTINGS_TOPIC,
+    SETTING_CHANGES_TOPIC,
+    ALARMS_TOPIC,
+    RECORDER_TOPIC,
+    EVENTS_TOPIC,
+)
+
+_INTEGER_SUFFIXES = (
+    "stance",
+    "walking",
+    "cycle",
+    "sync_counter",
+    "buses_present",
+    "gait_state",
+    "stride_count",
+    "statusword",
+)
+_DECIMALS_BY_SUFFIX = (("_rad_s", 5), ("_rad", 6), ("_nm", 4), ("_n", 3), ("_s", 6))
+_UNIT_BY_SUFFIX = (("_rad_s", "rad/s"), ("_rad", "rad"), ("_nm", "N·m"), ("_n", "N"), ("_s", "s"))
+_DEFAULT_DECIMALS = 6
+
+
+def channel_group(column: str) -> str:
+    """The group (one of ``GROUPS``) a telemetry column is recorded in."""
+    if "_pulley_" in column:
+        return "pulleys"
+    if "_hip_" in column or "_knee_" in column:
+        return "joints"
+    if column.endswith(("_heel_pressure_n", "_metatarsal_pressure_n", "_stance")):
+        return "feet"
+    return "torso_gait"
+
+
+def column_decimals(column: str) -> int:
+    """Decimal digits kept for a column: its quantum is ``10**-decimals`` of its SI unit.
+
+    1e-6 rad, 1e-5 rad/s, 1e-4 N·m, 1e-3 N, 1e-6 s; flags and counters are integers (0 decimals).
+    """
+    if column.endswith(_INTEGER_SUFFIXES):
+        return 0
+    for suffix, decimals in _DECIMALS_BY_SUFFIX:
+        if column.endswith(suffix):
+            return decimals
+    return _DEFAULT_DECIMALS
+
+
+def column_unit(column: str) -> str:
+    """The SI unit a column's name announces (``1`` for flags, counters and ratios)."""
+    for suffix, unit in _UNIT_BY_SUFFIX:
+        if column.endswith(suffix):
+            return unit
+    return "1"
+
+
+def column_quantum(column: str) -> float:
+    """The recorded resolution of a column, in its SI unit."""
+    return float(10.0 ** -column_decimals(column))
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """One channel: topic, schema name and JSON Schema."""
+
+    topic: str
+    schema_name: str
+    schema: dict[str, Any]
+
+    @property
+    def schema_bytes(self) -> bytes:
+        """The schema as UTF-8 JSON."""
+        return json.dumps(self.schema, separators=(",", ":")).encode()
+
+
+def grouped_columns(columns: Sequence[str]) -> dict[str, tuple[str, ...]]:
+    """The columns of each non-empty group, in the order they arrive."""
+    groups: dict[str, list[str]] = {group: [] for group in GROUPS}
+    for column in columns:
+        groups[channel_group(column)].append(column)
+    return {group: tuple(names) for group, names in groups.items() if names}
+
+
+def _nullable(kind: str) -> dict[str, Any]:
+    return {"type": [kind, "null"]}
+
+
+def block_schema(group: str, columns: Sequence[str]) -> dict[str, Any]:
+    """JSON Schema of a full-rate block message of one group.
+
+    A message: ``t0_ns`` (log time of its first sample, ns since the Unix epoch), ``dt_ns`` (sample
+    period, ns), ``n`` (samples), ``quantum`` (per column, SI units per count), ``coding`` (``delta``)
+    and ``counts`` (per column, n integers, delta-coded; null where the device sent no value).
+    """
+    counts = {
+        name: {
+            "type": "array",
+            "items": _nullable("integer"),
+            "description": f"{name}: delta-coded counts of {column_quantum(name):g} {column_unit(name)}",
+        }
+        for name in columns
+    }
+    quantum = {name: {"type": "number", "const": column_quantum(name)} for name in columns}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": f"cowalk.{group}_block",
+        "description": f"{BLOCK_SAMPLES} or fewer consecutive 1 kHz samples of the {group} columns",
+        "type": "object",
+        "properties": {
+            "t0_ns": {"type": "integer", "description": "log time of the first sample, ns"},
+            "dt_ns": {"type": "integer", "description": "sample period, ns"},
+            "n": {"type": "integer", "minimum": 1, "description": "samples in this block"},
+            "quantum": {"type": "object", "properties": quantum, "required": list(columns)},
+            "coding": {
+                "const": BLOCK_CODING,
+                "description": "value_i = quantum × (counts_0 + ... + counts_i), nulls skipped",
+            },
+            "counts": {"type": "object", "properties": counts, "required": list(columns)},
+        },
+        "required": ["t0_ns", "dt_ns", "n", "quantum", "coding", "counts"],
+    }
+
+
+def review_schema(group: str, columns: Sequence[str]) -> dict[str, Any]:
+    """JSON Schema of a 50 Hz review message: one sample of the group's columns in SI units."""
+    properties = {
+        name: {**_nullable("number"), "description": f"{name} in {column_unit(name)}"} for name in columns
+    }
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": f"cowalk.{group}_review",
+        "description": f"one {group} sample every {REVIEW_DECIMATION} (50 Hz), SI units",
+        "type": "object",
+        "properties": properties,
+        "required": list(columns),
+    }
+
+
+_EVENT_SCHEMAS: dict[str, dict[str, Any]] = {
+    GAIT_EVENTS_TOPIC: {
+        "title": "cowalk.gait_event",
+        "description": "a heel strike: the leg's stance flag rising (swing to stance)",
+        "properties": {
+            "event": {"type": "string", "const": "heel_strike"},
+            "leg": {"type": "string", "enum": ["left", "right"]},
+            "time_s": {"type": "number", "description": "device time of the heel strike, s"},
+            "stride": {"type": "integer", "description": "heel strikes of this leg before this one"},
+        },
+        "required": ["event", "leg", "time_s", "stride"],
+    },
+    SETTINGS_TOPIC: {
+        "title": "cowalk.settings_event",
+        "description": "a settings event from the device link as it happened (e.g. settings_applied)",
+        "properties": {
+            "type": {"type": "string"},
+            "change_id": {"type": ["integer", "null"]},
+            "assistance_left": {"type": ["number", "null"], "description": "applied, fraction 0-1"},
+            "assistance_right": {"type": ["number", "null"], "description": "applied, fraction 0-1"},
+            "gait_period_s": {"type": ["number", "null"], "description": "applied gait period, s"},
+        },
+    },
+    SETTING_CHANGES_TOPIC: {
+        "title": "cowalk.setting_change",
+        "description": "every setting change of the session from the database, written when it stops: "
+        "who requested what when, the old values, and what the device applied (log time: requested_at)",
+        "properties": {
+            "change_id": {"type": "integer"},
+            "state": {"type": "string"},
+            "requested_by": {"type": "string"},
+            "requested_at": {"type": "string", "description": "ISO 8601 UTC"},
+            "applied_at": {"type": ["string", "null"], "description": "ISO 8601 UTC"},
+            "old": {"type": "object"},
+            "requested": {"type": "object"},
+            "applied": {"type": ["object", "null"]},
+        },
+        "required": ["change_id", "state", "requested_by", "requested_at", "old", "requested"],
+    },
+    ALARMS_TOPIC: {
+        "title": "cowalk.alarm",
+        "description": "an alarm raised or cleared",
+        "properties": {"type": {"type": "string"}, "text": {"type": ["string", "null"]}},
+    },
+    RECORDER_TOPIC: {
+        "title": "cowalk.recorder_trouble",
+        "description": "the recorder or report accumulator dropped samples (its queue was full)",
+        "properties": {
+            "type": {"type": "string"},
+            "dropped_blocks": {"type": "integer"},
+            "dropped_samples": {"type": "integer"},
+        },
+        "required": ["type"],
+    },
+    EVENTS_TOPIC: {
+        "title": "cowalk.event",
+        "description": "any other hub event (link state, bridge status, command acks), as received",
+        "properties": {"type": {"type": ["string", "null"]}},
+    },
+}
+
+
+def event_channels() -> list[ChannelSpec]:
+    """The event channels, registered when a recording starts."""
+    specs = []
+    for topic, body in _EVENT_SCHEMAS.items():
+        schema = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "type": "object",
+            "additionalProperties": True,
+            **body,
+        }
+        specs.append(ChannelSpec(topic=topic, schema_name=str(body["title"]), schema=schema))
+    return specs
+
+
+def _vector(names: str) -> dict[str, Any]:
+    return {
+        "type": "object",
+        "properties": {name: {"type": "number"} for name in names},
+        "required": list(names),
+    }
+
+
+FRAME_TRANSFORMS_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "foxglove.FrameTransforms",
+    "description": "world > torso > {leg}_thigh > {leg}_shank; x forward, y left, z up, m",
+    "type": "object",
+    "properties": {
+        "transforms": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {
+                    "timestamp": {
+                        "type": "object",
+                        "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+                        "required": ["sec", "nsec"],
+                    },
+                    "parent_frame_id": {"type": "string"},
+                    "child_frame_id": {"type": "string"},
+                    "translation": _vector("xyz"),
+                    "rotation": _vector("xyzw"),
+                },
+                "required": ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"],
+            },
+        }
+    },
+    "required": ["transforms"],
+}
+
+
+def pose_columns(columns: Sequence[str]) -> bool:
+    """Whether a layout has what the 3D poses need (torso, hip and knee angles of both legs)."""
+    needed = {"torso_angle_rad"} | {
+        f"{leg}_{j}_angle_rad" for leg in ("left", "right") for j in ("hip", "knee")
+    }
+    return needed <= set(columns)
+
+
+def sample_channels(columns: Sequence[str]) -> list[ChannelSpec]:
+    """The full-rate, review and (when the angles are there) pose channels of a column layout."""
+    specs = []
+    if pose_columns(columns):
+        specs.append(ChannelSpec(POSES_TOPIC, "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA))
+    for group, names in grouped_columns(columns).items():
+        specs.append(ChannelSpec(f"/{group}", f"cowalk.{group}_block", block_schema(group, names)))
+        specs.append(ChannelSpec(f"/review/{group}", f"cowalk.{group}_review", review_schema(group, names)))
+    return specs
+
+
+def event_topic(event: dict[str, Any]) -> str:
+    """The channel a hub event is recorded on, from its ``type`` (and the command ``kind``)."""
+    label = f"{event.get('type', '')} {event.get('kind', '')}"
+    if "recorder" in label:
+        return RECORDER_TOPIC
+    if "alarm" in label:
+        return ALARMS_TOPIC
+    if "setting" in label:
+        return SETTINGS_TOPIC
+    return EVENTS_TOPIC

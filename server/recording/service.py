@@ -1,0 +1,294 @@
+"""``RecordingService``: per session, a ``SessionRecorder`` and a ``ReportSubscriber`` on the hub.
+
+The app holds one (``app.state.recordings``). Whoever starts a session on a device calls
+``start(session_info(db, session))`` once the session is RUNNING; whoever stops it calls
+``stop(session_id)``. At app start-up ``recover_after_restart`` rewrites recordings cut short by a
+crash and marks their sessions RECOVERED.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from cowalk.gait_report import GaitReport
+from server.core.clock import Clock
+from server.db.models import SessionState, TherapySession, User
+from server.db.repositories import (
+    DeviceRepository,
+    PatientRepository,
+    SettingChangeRepository,
+    TherapySessionRepository,
+)
+from server.errors import ConflictError, NotFoundError
+from server.live.hub import TelemetryHub
+from server.recording.recorder import (
+    QUEUE_MAX_ITEMS,
+    RecordingStats,
+    SessionInfo,
+    SessionRecorder,
+    SettingChangeRecord,
+)
+from server.recording.store import RecordingStore
+from server.reports.accumulator import StrideArrays
+from server.reports.subscriber import ReportSubscriber
+from server.services import sessions
+
+logger = logging.getLogger(__name__)
+
+REPORTS_DIRNAME = "reports"
+
+
+def session_info(db: Session, session: TherapySession) -> SessionInfo:
+    """The recording metadata of a session from the database (pseudonym, serial, settings at start)."""
+    patient = PatientRepository(db).get(session.patient_id)
+    device = DeviceRepository(db).get(session.device_id)
+    changes = SettingChangeRepository(db).for_session(session.id)
+    latest = changes[-1] if changes else None
+    settings: dict[str, Any] = {
+        "assistance_left": session.requested_assistance_left,
+        "assistance_right": session.requested_assistance_right,
+        "gait_period_s": session.requested_gait_period_s,
+    }
+    if latest is not None and latest.applied_at is not None:
+        settings["applied"] = {
+            "assistance_left": latest.applied_assistance_left,
+            "assistance_right": latest.applied_assistance_right,
+            "gait_period_s": latest.applied_gait_period_s,
+        }
+    return SessionInfo(
+        session_id=session.id,
+        device_id=session.device_id,
+        patient_pseudonym=patient.code if patient else "",
+        device_serial=device.serial if device else "",
+        settings_at_start=settings,
+        started_at=session.started_at.isoformat() if session.started_at else "",
+    )
+
+
+def _settings_of(
+    assistance_left: float | None, assistance_right: float | None, period_s: float | None
+) -> dict[str, Any]:
+    return {
+        "assistance_left": assistance_left,
+        "assistance_right": assistance_right,
+        "gait_period_s": period_s,
+    }
+
+
+def setting_change_records(db: Session, session_id: int) -> list[SettingChangeRecord]:
+    """Every setting change of a session: who requested what when, old values, and what was applied."""
+    records = []
+    for change in SettingChangeRepository(db).for_session(session_id):
+        user = db.get(User, change.requested_by_id)
+        applied = None
+        if change.applied_at is not None:
+            applied = _settings_of(
+                change.applied_assistance_left, change.applied_assistance_right, change.applied_gait_period_s
+            )
+        body = {
+            "change_id": change.id,
+            "state": change.state.value,
+            "requested_by": user.username if user else str(change.requested_by_id),
+            "requested_at": change.requested_at.isoformat(),
+            "applied_at": change.applied_at.isoformat() if change.applied_at else None,
+            "old": _settings_of(
+                change.old_assistance_left, change.old_assistance_right, change.old_gait_period_s
+            ),
+            "requested": _settings_of(
+                change.requested_assistance_left,
+                change.requested_assistance_right,
+                change.requested_gait_period_s,
+            ),
+            "applied": applied,
+        }
+        records.append(SettingChangeRecord(int(change.requested_at.timestamp() * 1e9), body))
+    return records
+
+
+@dataclass
+class _Active:
+    recorder: SessionRecorder
+    report: ReportSubscriber
+    unsubscribe: list[Any]
+
+
+class RecordingService:
+    """Records sessions and keeps their reports.
+
+    Args:
+        hub: the telemetry hub the recorders and report accumulators subscribe to.
+        store: where recordings go.
+        reports_dir: where a finished session's stride arrays are kept (``<id>.strides.npz``).
+        session_factory: the database, for the setting changes written when a session stops (None: none).
+        max_queue_items: queue bound of each recorder and accumulator.
+        fsync: fsync each closed chunk.
+    """
+
+    def __init__(
+        self,
+        hub: TelemetryHub,
+        store: RecordingStore,
+        reports_dir: Path,
+        *,
+        session_factory: sessionmaker[Session] | None = None,
+        max_queue_items: int = QUEUE_MAX_ITEMS,
+        fsync: bool = True,
+    ) -> None:
+        self.hub = hub
+        self.store = store
+        self.reports_dir = reports_dir
+        self._session_factory = session_factory
+        self._max_queue_items = max_queue_items
+        self._fsync = fsync
+        self._lock = threading.Lock()
+        self._active: dict[int, _Active] = {}
+        self._finished: dict[int, StrideArrays] = {}
+
+    def start(self, info: SessionInfo) -> None:
+        """Opens the session's recording and subscribes its recorder and report accumulator to its device.
+
+        Raises:
+            ConflictError: the session is already recording, or has a recording from an earlier start.
+        """
+        with self._lock:
+            if info.session_id in self._active:
+                raise ConflictError(f"session {info.session_id} is already being recorded")
+            try:
+                stream = self.store.open_for_write(info.session_id)
+            except FileExistsError:
+                raise ConflictError(f"session {info.session_id} already has a recording") from None
+
+            def trouble(event: dict[str, Any]) -> None:
+                self.hub.publish_event(info.device_id, event)
+
+            recorder = SessionRecorder(
+                stream, info, on_trouble=trouble, max_queue_items=self._max_queue_items, fsync=self._fsync
+            )
+            recorder.start()
+            report = ReportSubscriber(
+                info.session_id, max_queue_blocks=self._max_queue_items, on_trouble=trouble
+            )
+            unsubscribe = [
+                self.hub.subscribe(recorder, info.device_id),
+                self.hub.subscribe(report, info.device_id),
+            ]
+            self._active[info.session_id] = _Active(recorder, report, unsubscribe)
+        logger.info("session %s: recording device %s", info.session_id, info.device_id)
+
+    def stop(self, session_id: int) -> RecordingStats | None:
+        """Unsubscribes, writes the setting changes, finishes the file (summary, footer), keeps the strides.
+
+        Returns:
+            The recording's counts, or None when the session was not recording (idempotent).
+        """
+        with self._lock:
+            active = self._active.pop(session_id, None)
+        if active is None:
+            return None
+        for unsubscribe in active.unsubscribe:
+            unsubscribe()
+        changes: list[SettingChangeRecord] = []
+        if self._session_factory is not None:
+            with self._session_factory() as db:
+                changes = setting_change_records(db, session_id)
+        stats = active.recorder.close(changes)
+        arrays = active.report.close()
+        self.reports_dir.mkdir(parents=True, exist_ok=True)
+        arrays.save(self._strides_path(session_id))
+        with self._lock:
+            self._finished[session_id] = arrays
+        return stats
+
+    def close_all(self) -> None:
+        """Stops every recording (app shutdown)."""
+        for session_id in list(self._active):
+            self.stop(session_id)
+
+    def is_recording(self, session_id: int) -> bool:
+        """Whether the session's recorder is running."""
+        with self._lock:
+            return session_id in self._active
+
+    def stats(self, session_id: int) -> RecordingStats | None:
+        """Counts of a running recording (None if not recording)."""
+        with self._lock:
+            active = self._active.get(session_id)
+        return active.recorder.stats if active else None
+
+    def wait_idle(self, session_id: int, timeout_s: float = 10.0) -> bool:
+        """Waits until the session's recorder and accumulator have handled every block published so far."""
+        with self._lock:
+            active = self._active.get(session_id)
+        if active is None:
+            return True
+        return active.recorder.wait_idle(timeout_s) and active.report.wait_idle(timeout_s)
+
+    def _strides_path(self, session_id: int) -> Path:
+        return self.reports_dir / f"session-{session_id}.strides.npz"
+
+    def report(self, session_id: int) -> GaitReport:
+        """The session's gait report from its accumulated strides (live or finished).
+
+        Raises:
+            NotFoundError: the session has neither a live accumulator nor kept strides.
+            NotEnoughStridesError: a leg has no complete stride yet (a ``ConflictError``).
+        """
+        with self._lock:
+            active = self._active.get(session_id)
+            arrays = self._finished.get(session_id)
+        if active is not None:
+            return active.report.report()
+        if arrays is None:
+            path = self._strides_path(session_id)
+            if not path.is_file():
+                raise NotFoundError("report of session", session_id)
+            arrays = StrideArrays.load(path)
+            with self._lock:
+                self._finished[session_id] = arrays
+        return arrays.report()
+
+    def open_export(self, session_id: int) -> tuple[BinaryIO, int]:
+        """The finished recording for download, and its size in bytes.
+
+        A recording still being written is refused (its summary and footer come at the end); one cut
+        short by a crash is recovered first.
+
+        Raises:
+            NotFoundError: the session has no recording.
+            ConflictError: the session is still being recorded.
+        """
+        if self.is_recording(session_id):
+            raise ConflictError(
+                f"session {session_id} is still being recorded; stop it to export its recording"
+            )
+        if not self.store.exists(session_id):
+            raise NotFoundError("recording of session", session_id)
+        if not self.store.is_complete(session_id):
+            self.store.recover(session_id)
+        return self.store.open_for_read(session_id), self.store.size_bytes(session_id)
+
+    def recover_after_restart(self, session_factory: sessionmaker[Session], clock: Clock) -> list[int]:
+        """Rewrites every recording without a footer and marks its session RECOVERED if it was active.
+
+        Returns:
+            The ids of the sessions whose recording was recovered.
+        """
+        recovered = []
+        for session_id in self.store.session_ids():
+            if self.is_recording(session_id) or self.store.is_complete(session_id):
+                continue
+            self.store.recover(session_id)
+            recovered.append(session_id)
+            with session_factory() as db:
+                session = TherapySessionRepository(db).get(session_id)
+                if session is not None and session.state in (SessionState.RUNNING, SessionState.PAUSED):
+                    sessions.recover(db, clock, session)
+        if recovered:
+            logger.warning("recovered %s recordings cut short: sessions %s", len(recovered), recovered)
+        return recovered

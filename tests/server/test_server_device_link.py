@@ -1,0 +1,355 @@
+"""The device link's server end, driven by a scripted bridge over Starlette's TestClient WebSocket."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+from starlette.testclient import WebSocketTestSession
+from starlette.websockets import WebSocketDisconnect
+
+from cowalk.wire import PROTOCOL_VERSION, TelemetryBatch, encode_batch
+from server.db.models import CommandKind, CommandState, DeviceCommand
+from server.device_link.supervisor import LinkState, LinkSupervisor
+from server.live.hub import SampleBlock
+from tests.server.server_helpers import API, DeviceHandle, Headers, set_settings
+
+LINK = f"{API}/devices/link"
+COLUMNS = ("time_s", "right_hip_angle_rad", "left_hip_angle_rad")
+
+
+class Collector:
+    """A hub subscriber that keeps everything (thread-safe)."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.blocks: list[SampleBlock] = []
+        self.events: list[dict[str, Any]] = []
+
+    def on_samples(self, device_id: int, block: SampleBlock) -> None:
+        with self.lock:
+            self.blocks.append(block)
+
+    def on_event(self, device_id: int, event: dict[str, Any]) -> None:
+        with self.lock:
+            self.events.append(event)
+
+    def of_type(self, kind: str) -> list[dict[str, Any]]:
+        with self.lock:
+            return [event for event in self.events if event.get("type") == kind]
+
+
+def _until(condition: Callable[[], bool], timeout_s: float = 3.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.01)
+    return condition()
+
+
+def _hello(ws: WebSocketTestSession, serial: str | None = "CW2-0001") -> dict[str, Any]:
+    ws.send_json(
+        {
+            "type": "hello",
+            "protocol_version": PROTOCOL_VERSION,
+            "serial": serial,
+            "columns": list(COLUMNS),
+            "rate_hz": 1000.0,
+        }
+    )
+    return _receive(ws, "welcome")
+
+
+def _receive(ws: WebSocketTestSession, kind: str) -> dict[str, Any]:
+    """The next message of ``kind``, answering pings and skipping other kinds on the way."""
+    while True:
+        message: dict[str, Any] = ws.receive_json()
+        if message["type"] == kind:
+            return message
+        if message["type"] == "ping":
+            ws.send_json({"type": "pong", "t": message.get("t")})
+
+
+def _round_trip(ws: WebSocketTestSession) -> None:
+    """Everything sent before has been handled once the server answers this ping."""
+    ws.send_json({"type": "ping", "t": 1.0})
+    _receive(ws, "pong")
+
+
+@contextmanager
+def _link(client: TestClient, device: DeviceHandle) -> Iterator[WebSocketTestSession]:
+    with client.websocket_connect(LINK, headers=device.headers) as ws:
+        yield ws
+
+
+def test_a_link_without_a_device_token_is_refused_with_a_policy_close(client: TestClient) -> None:
+    with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(LINK):
+        pass
+    assert refused.value.code == 1008
+
+
+def test_a_link_with_a_wrong_device_token_is_refused_with_a_policy_close(
+    client: TestClient, device: DeviceHandle
+) -> None:
+    headers = {"X-Device-Token": "not-the-token"}
+    with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(LINK, headers=headers):
+        pass
+    assert refused.value.code == 1008
+
+
+def test_hello_is_answered_with_welcome_naming_the_device_and_the_keepalive(
+    client: TestClient, device: DeviceHandle, app: FastAPI
+) -> None:
+    with _link(client, device) as ws:
+        welcome = _hello(ws)
+        assert welcome["device_id"] == device.id
+        assert welcome["keepalive_s"] == pytest.approx(1.0)
+        assert welcome["lost_timeout_s"] == pytest.approx(3.0)
+        assert app.state.device_links.state(device.id) is LinkState.CONNECTED
+
+
+def test_a_hello_with_another_devices_serial_is_refused(client: TestClient, device: DeviceHandle) -> None:
+    with _link(client, device) as ws:
+        ws.send_json(
+            {
+                "type": "hello",
+                "protocol_version": PROTOCOL_VERSION,
+                "serial": "X",
+                "columns": ["t"],
+                "rate_hz": 1,
+            }
+        )
+        error = ws.receive_json()
+        assert error["type"] == "error"
+        assert "'X'" in error["error"]
+        with pytest.raises(WebSocketDisconnect) as closed:
+            ws.receive_json()
+        assert closed.value.code == 1008
+
+
+def test_batches_reach_a_hub_subscriber_exactly(
+    client: TestClient, device: DeviceHandle, app: FastAPI
+) -> None:
+    collector = Collector()
+    app.state.hub.subscribe(collector, device.id)
+    rng = np.random.default_rng(3)
+    sent = [rng.normal(size=(20, len(COLUMNS))) for _ in range(5)]
+    with _link(client, device) as ws:
+        _hello(ws)
+        for sequence, rows in enumerate(sent):
+            ws.send_bytes(encode_batch(TelemetryBatch(sequence, rows)))
+        _round_trip(ws)
+    assert len(collector.blocks) == 5
+    for block, rows in zip(collector.blocks, sent, strict=True):
+        assert block.columns == COLUMNS
+        np.testing.assert_array_equal(block.rows, rows)
+    counters = app.state.device_links.counters(device.id)
+    assert (counters.batches, counters.samples, counters.sequence_gaps) == (5, 100, 0)
+
+
+def test_a_malformed_batch_is_counted_and_answered_and_the_link_stays_up(
+    client: TestClient, device: DeviceHandle, app: FastAPI
+) -> None:
+    collector = Collector()
+    app.state.hub.subscribe(collector, device.id)
+    with _link(client, device) as ws:
+        _hello(ws)
+        ws.send_bytes(b"CWTB garbage")
+        error = _receive(ws, "error")
+        assert "header" in error["error"]
+        wrong_columns = encode_batch(TelemetryBatch(0, np.zeros((3, 7))))
+        ws.send_bytes(wrong_columns)
+        assert "columns" in _receive(ws, "error")["error"]
+        ws.send_text("{not json")
+        _receive(ws, "error")
+        ws.send_bytes(encode_batch(TelemetryBatch(0, np.ones((4, len(COLUMNS))))))
+        _round_trip(ws)
+    counters = app.state.device_links.counters(device.id)
+    assert counters.decode_errors == 2
+    assert counters.protocol_errors == 1
+    assert [block.rows.shape[0] for block in collector.blocks] == [4]
+
+
+def test_a_gap_in_batch_sequence_numbers_is_counted(
+    client: TestClient, device: DeviceHandle, app: FastAPI
+) -> None:
+    with _link(client, device) as ws:
+        _hello(ws)
+        for sequence in (0, 1, 4, 5):
+            ws.send_bytes(encode_batch(TelemetryBatch(sequence, np.zeros((1, len(COLUMNS))))))
+        _round_trip(ws)
+    counters = app.state.device_links.counters(device.id)
+    assert (counters.sequence_gaps, counters.lost_batches, counters.batches) == (1, 2, 4)
+
+
+def _commands(app: FastAPI) -> list[DeviceCommand]:
+    with app.state.session_factory() as db:
+        return list(db.scalars(select(DeviceCommand).order_by(DeviceCommand.id)))
+
+
+def test_stop_is_pushed_before_older_commands_and_its_ack_is_recorded(
+    client: TestClient,
+    device: DeviceHandle,
+    app: FastAPI,
+    therapist_headers: Headers,
+    running_session_id: int,
+) -> None:
+    assert set_settings(client, therapist_headers, running_session_id, 55, 50, 2.0).status_code == 202
+    stopped = client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers)
+    assert stopped.status_code == 200
+    with _link(client, device) as ws:
+        _hello(ws)
+        kinds = []
+        for _ in range(3):
+            command = _receive(ws, "command")
+            kinds.append(command["kind"])
+            ws.send_json({"type": "ack", "id": command["id"], "ok": True})
+        _round_trip(ws)
+    assert kinds == ["stop", "start", "settings"]
+    assert all(command.state is CommandState.ACKED for command in _commands(app))
+
+
+def test_a_settings_ack_with_the_read_back_marks_the_change_applied(
+    client: TestClient,
+    device: DeviceHandle,
+    app: FastAPI,
+    therapist_headers: Headers,
+    running_session_id: int,
+) -> None:
+    collector = Collector()
+    app.state.hub.subscribe(collector, device.id)
+    assert set_settings(client, therapist_headers, running_session_id, 60, 50, 2.0).status_code == 202
+    with _link(client, device) as ws:
+        _hello(ws)
+        for _ in range(2):
+            command = _receive(ws, "command")
+            payload = command["payload"]
+            applied = {key: payload[key] for key in ("assistance_left", "assistance_right", "gait_period_s")}
+            ws.send_json({"type": "ack", "id": command["id"], "ok": True, "applied": applied})
+        _round_trip(ws)
+    session = client.get(f"{API}/sessions/{running_session_id}", headers=therapist_headers).json()
+    assert session["applied"]["assistance_left_pct"] == pytest.approx(60.0)
+    assert [event["kind"] for event in collector.of_type("settings_applied")] == ["start", "settings"]
+    settings_kinds = {c.kind for c in _commands(app) if c.state is CommandState.ACKED}
+    assert settings_kinds == {CommandKind.START, CommandKind.SETTINGS}
+
+
+def test_a_refused_command_is_acknowledged_and_published_without_marking_it_applied(
+    client: TestClient,
+    device: DeviceHandle,
+    app: FastAPI,
+    therapist_headers: Headers,
+    running_session_id: int,
+) -> None:
+    collector = Collector()
+    app.state.hub.subscribe(collector, device.id)
+    with _link(client, device) as ws:
+        _hello(ws)
+        command = _receive(ws, "command")
+        ws.send_json({"type": "ack", "id": command["id"], "ok": False, "error": "SDO abort 0x06090030"})
+        _round_trip(ws)
+    session = client.get(f"{API}/sessions/{running_session_id}", headers=therapist_headers).json()
+    assert session["applied"] is None
+    assert collector.of_type("command_failed")[0]["error"] == "SDO abort 0x06090030"
+
+
+def test_a_device_alarm_is_stored_against_the_active_session(
+    client: TestClient,
+    device: DeviceHandle,
+    therapist_headers: Headers,
+    running_session_id: int,
+) -> None:
+    with _link(client, device) as ws:
+        _hello(ws)
+        ws.send_json({"type": "alarm", "state": "raised", "code": 0x4210, "node": 2, "bus": "left"})
+        _round_trip(ws)
+    alarms = client.get(f"{API}/alarms", params={"device_id": device.id}, headers=therapist_headers).json()
+    assert [(a["code"], a["session_id"], a["source"]) for a in alarms["data"]] == [
+        (0x4210, running_session_id, "device")
+    ]
+
+
+class ManualClock:
+    """A monotonic clock in s that moves only when told to."""
+
+    def __init__(self) -> None:
+        self.now_s = 100.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+def test_a_silent_device_raises_the_link_silent_alarm_once_and_a_reconnect_clears_the_state(
+    client: TestClient, device: DeviceHandle, app: FastAPI, therapist_headers: Headers
+) -> None:
+    monotonic = ManualClock()
+    supervisor = LinkSupervisor(
+        app.state.hub, app.state.session_factory, app.state.clock, lost_timeout_s=3.0, monotonic=monotonic
+    )
+    app.state.device_links.close()
+    app.state.device_links = supervisor
+    collector = Collector()
+    app.state.hub.subscribe(collector, device.id)
+    with _link(client, device) as ws:
+        _hello(ws)
+    assert _until(lambda: supervisor.state(device.id) is LinkState.DISCONNECTED)
+    monotonic.now_s += 2.9
+    assert supervisor.check() == []
+    monotonic.now_s += 0.2
+    assert _until(lambda: supervisor.state(device.id) is LinkState.LOST)
+    assert supervisor.check() == []  # once
+    alarms = client.get(f"{API}/alarms", params={"device_id": device.id}, headers=therapist_headers).json()
+    assert alarms["count"] == 1
+    assert alarms["data"][0]["text"].startswith("Device link silent")
+    assert alarms["data"][0]["severity"] == "critical"
+    with _link(client, device) as ws:
+        _hello(ws)
+        assert supervisor.state(device.id) is LinkState.CONNECTED
+    states = [(event["state"], event.get("restored")) for event in collector.of_type("link")]
+    assert states[:4] == [("connected", False), ("disconnected", None), ("lost", None), ("connected", True)]
+    supervisor.close()
+
+
+def test_revoking_the_device_token_closes_its_open_link_with_a_policy_close(
+    client: TestClient, device: DeviceHandle, admin_headers: Headers
+) -> None:
+    with _link(client, device) as ws:
+        _hello(ws)
+        assert client.post(f"{API}/devices/{device.id}/revoke", headers=admin_headers).status_code == 200
+        with pytest.raises(WebSocketDisconnect) as closed:
+            _receive(ws, "never")
+    assert closed.value.code == 1008
+
+
+def test_a_second_link_of_the_same_device_replaces_the_first(
+    client: TestClient, device: DeviceHandle, app: FastAPI
+) -> None:
+    with _link(client, device) as first:
+        _hello(first)
+        with _link(client, device) as second:
+            _hello(second)
+            with pytest.raises(WebSocketDisconnect) as closed:
+                _receive(first, "never")
+            assert closed.value.code == 4000
+            _round_trip(second)
+        assert app.state.device_links.state(device.id) is LinkState.DISCONNECTED
+
+
+def test_a_binary_frame_before_hello_is_refused_with_a_policy_close(
+    client: TestClient, device: DeviceHandle
+) -> None:
+    with _link(client, device) as ws:
+        ws.send_bytes(b"CWTB")
+        assert "hello" in _receive(ws, "error")["error"]
+        with pytest.raises(WebSocketDisconnect) as closed:
+            ws.receive_json()
+    assert closed.value.code == 1008

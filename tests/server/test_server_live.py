@@ -1,0 +1,166 @@
+"""The live stream to browsers: who may open it, how fast it sends, a slow browser never slows ingest."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from starlette.testclient import WebSocketTestSession
+from starlette.websockets import WebSocketDisconnect
+
+from server.live.hub import SampleBlock
+from server.live.viewer import LIVE_RATE_HZ, LiveViewer
+from tests.server.server_helpers import API, DeviceHandle, Headers
+
+COLUMNS = ("time_s", "gait_phase", "right_hip_angle_rad", "right_hip_desired_rad", "right_stance", "cycle")
+
+
+def _live(session_id: int) -> str:
+    return f"{API}/sessions/{session_id}/live"
+
+
+def _block(t0_s: float, rows: int, stance: float = 0.0) -> SampleBlock:
+    data = np.zeros((rows, len(COLUMNS)))
+    data[:, 0] = t0_s + np.arange(rows) / 1000.0
+    data[:, 2] = np.sin(data[:, 0])
+    data[:, 4] = stance
+    return SampleBlock(COLUMNS, data)
+
+
+def _receive(ws: WebSocketTestSession, kind: str) -> dict[str, Any]:
+    while True:
+        message: dict[str, Any] = ws.receive_json()
+        if message["type"] == kind:
+            return message
+
+
+def test_an_unauthenticated_viewer_is_refused_with_a_policy_close(
+    client: TestClient, session_id: int
+) -> None:
+    with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(_live(session_id)):
+        pass
+    assert refused.value.code == 1008
+
+
+def test_a_viewer_from_a_foreign_origin_is_refused_even_with_a_valid_token(
+    client: TestClient, session_id: int, viewer_headers: Headers
+) -> None:
+    headers = {**viewer_headers, "Origin": "https://evil.example"}
+    with (
+        pytest.raises(WebSocketDisconnect) as refused,
+        client.websocket_connect(_live(session_id), headers=headers),
+    ):
+        pass
+    assert refused.value.code == 1008
+
+
+def test_a_viewer_of_an_unknown_session_is_refused(client: TestClient, viewer_headers: Headers) -> None:
+    with (
+        pytest.raises(WebSocketDisconnect) as refused,
+        client.websocket_connect(_live(999), headers=viewer_headers),
+    ):
+        pass
+    assert refused.value.code == 1008
+
+
+def test_a_same_origin_viewer_with_the_login_cookie_gets_the_hello(
+    client: TestClient, session_id: int, device: DeviceHandle, viewer_headers: Headers
+) -> None:
+    token = viewer_headers["Authorization"].removeprefix("Bearer ")
+    headers = {"Origin": "http://testserver", "Cookie": f"cowalk_session={token}"}
+    with client.websocket_connect(_live(session_id), headers=headers) as ws:
+        hello = ws.receive_json()
+    assert hello["type"] == "hello"
+    assert (hello["session_id"], hello["device_id"]) == (session_id, device.id)
+    assert "left_knee_desired_rad" in hello["columns"]
+
+
+def _publish_for(app: FastAPI, device_id: int, duration_s: float, rows_per_block: int = 5) -> list[float]:
+    """Publish 1 kHz samples in real time for ``duration_s``; returns how long each publish took, in s."""
+    hub = app.state.hub
+    took = []
+    start = time.monotonic()
+    t = 0.0
+    while time.monotonic() - start < duration_s:
+        block = _block(t, rows_per_block, stance=float(int(t / 0.5) % 2))
+        before = time.perf_counter()
+        hub.publish_samples(device_id, block)
+        took.append(time.perf_counter() - before)
+        t += rows_per_block / 1000.0
+        time.sleep(rows_per_block / 1000.0)
+    hub.publish_event(device_id, {"type": "test_end"})
+    return took
+
+
+def test_an_authenticated_viewer_gets_telemetry_at_no_more_than_50_hz(
+    app: FastAPI, client: TestClient, session_id: int, device: DeviceHandle, viewer_headers: Headers
+) -> None:
+    with client.websocket_connect(_live(session_id), headers=viewer_headers) as ws:
+        assert ws.receive_json()["type"] == "hello"
+        publisher = threading.Thread(target=_publish_for, args=(app, device.id, 1.0))
+        publisher.start()
+        frames, strides = [], []
+        while (message := ws.receive_json())["type"] != "test_end":
+            if message["type"] == "telemetry":
+                frames.append(message)
+            elif message["type"] == "stride":
+                strides.append(message)
+        publisher.join()
+    times = [frame["t"] for frame in frames]
+    assert len(frames) >= 10
+    assert times == sorted(times)
+    rate_hz = (len(frames) - 1) / (times[-1] - times[0])
+    assert rate_hz <= LIVE_RATE_HZ * 1.1
+    assert set(frames[-1]["values"]) == {
+        "time_s",
+        "gait_phase",
+        "right_hip_angle_rad",
+        "right_hip_desired_rad",
+        "right_stance",
+    }
+    assert frames[-1]["values"]["right_hip_angle_rad"] == pytest.approx(np.sin(times[-1]))
+    assert [stride["leg"] for stride in strides] == ["right"]  # the stance rising edge at 0.5 s
+    assert strides[0]["t"] == pytest.approx(0.5, abs=0.006)
+
+
+def test_a_viewer_that_never_reads_does_not_slow_publish_samples(
+    app: FastAPI, client: TestClient, session_id: int, device: DeviceHandle, viewer_headers: Headers
+) -> None:
+    with client.websocket_connect(_live(session_id), headers=viewer_headers):  # never read
+        took = _publish_for(app, device.id, 0.5, rows_per_block=20)
+        hub = app.state.hub
+        started = time.perf_counter()
+        for k in range(2000):  # as fast as possible: 40 s of 1 kHz samples
+            hub.publish_samples(device.id, _block(k * 0.02, 20))
+        burst_s = time.perf_counter() - started
+    assert max(took) < 0.005
+    assert burst_s / 2000 < 0.0005
+
+
+def test_the_viewer_keeps_only_the_newest_sample_and_counts_what_it_skipped() -> None:
+    viewer = LiveViewer()
+    for k in range(10):
+        viewer.on_samples(1, _block(k * 0.02, 20))
+    for k in range(MAX_EVENTS := 300):
+        viewer.on_event(1, {"type": "alarm", "k": k})
+    frame, events = viewer.take()
+    assert frame is not None
+    assert frame["t"] == pytest.approx(9 * 0.02 + 0.019)
+    assert viewer.frames_skipped == 199
+    assert len(events) == 256
+    assert viewer.events_dropped == MAX_EVENTS - 256
+    assert viewer.take() == (None, [])
+
+
+def test_stride_events_are_found_across_block_boundaries() -> None:
+    viewer = LiveViewer()
+    viewer.on_samples(1, _block(0.0, 20, stance=0.0))
+    viewer.on_samples(1, _block(0.02, 20, stance=1.0))
+    viewer.on_samples(1, _block(0.04, 20, stance=1.0))
+    _, events = viewer.take()
+    assert events == [{"type": "stride", "leg": "right", "t": pytest.approx(0.02)}]

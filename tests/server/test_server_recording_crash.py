@@ -1,0 +1,177 @@
+"""Crash tolerance: a recorder killed mid-session loses at most its open chunk; recovery repairs the file."""
+
+from __future__ import annotations
+
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi import FastAPI
+from mcap.reader import make_reader
+from sqlalchemy import select
+
+from cowalk.simulator.telemetry import COLUMNS
+from server.core.config import Settings
+from server.db.models import AuditEntry, SessionState, TherapySession
+from server.main import create_app
+from server.recording.channels import BLOCK_SAMPLES
+from server.recording.recorder import CHUNK_DATA_S, IDLE_FLUSH_S, SessionInfo, SessionRecorder
+from server.recording.recovery import has_footer, recover_recording
+from tests.server.server_helpers import FakeClock, TestClient
+from tests.server.test_server_recording_support import (
+    REPO,
+    assert_samples_match,
+    blocks,
+    node_check,
+    read_messages,
+    simulated_samples,
+)
+
+CHILD = """
+import sys, time
+from server.live.hub import TelemetryHub
+from server.recording.recorder import SessionInfo, SessionRecorder
+from tests.server.test_server_recording_support import blocks, simulated_samples
+
+recorder = SessionRecorder(open(sys.argv[1], "wb"), SessionInfo(1, 1, "P-1", "CW2-1"))
+recorder.start()
+hub = TelemetryHub()
+hub.subscribe(recorder, device_id=1)
+published = 0
+for block in blocks(simulated_samples(20_000), 20):
+    hub.publish_samples(1, block)
+    published += block.rows.shape[0]
+    recorder.wait_idle()  # everything published so far has reached the writer
+    print(published, flush=True)
+    time.sleep(0.001)
+"""
+KILL_AFTER_SAMPLES = 4_510
+LOSS_BOUND_SAMPLES = round(CHUNK_DATA_S * 1000) + BLOCK_SAMPLES
+"""The open chunk (1 s of data) plus the partial block held back (0.1 s)."""
+
+
+def record_and_kill(path: Path) -> int:
+    """Runs the recorder in a child process, SIGKILLs it mid-session; returns samples it had published."""
+    published = 0
+    with subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(path)], cwd=REPO, stdout=subprocess.PIPE, text=True
+    ) as child:
+        try:
+            assert child.stdout is not None
+            for line in child.stdout:
+                published = int(line)
+                if published >= KILL_AFTER_SAMPLES:
+                    break
+            child.send_signal(signal.SIGKILL)
+            assert child.wait(timeout=30) == -signal.SIGKILL
+        finally:
+            if child.poll() is None:
+                child.kill()  # by PID
+                child.wait(timeout=30)
+    return published
+
+
+@pytest.fixture(scope="module")
+def killed_recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
+    path = tmp_path_factory.mktemp("crash") / "session-1.mcap"
+    return path, record_and_kill(path)
+
+
+def test_a_killed_recorder_keeps_every_sample_up_to_its_last_closed_chunk(
+    killed_recording: tuple[Path, int], tmp_path: Path
+) -> None:
+    source, published = killed_recording
+    path = tmp_path / "copy.mcap"
+    shutil.copyfile(source, path)
+    assert published >= KILL_AFTER_SAMPLES
+    assert not has_footer(path)
+    topics = read_messages(path, truncated=True)
+    kept = sum(body["n"] for _, body in topics["/joints"])
+    assert published - LOSS_BOUND_SAMPLES <= kept <= published + 1000
+    rows = simulated_samples(20_000)[:kept]
+    assert_samples_match(topics, rows)
+
+
+def test_recovery_rewrites_a_truncated_recording_into_a_complete_one_with_every_readable_message(
+    killed_recording: tuple[Path, int], tmp_path: Path
+) -> None:
+    source, _ = killed_recording
+    path = tmp_path / "session-1.mcap"
+    shutil.copyfile(source, path)
+    before = {topic: len(messages) for topic, messages in read_messages(path, truncated=True).items()}
+    assert recover_recording(path) == path
+    assert has_footer(path)
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == sum(before.values())
+        assert {record.name for record in reader.iter_metadata()} == {"session"}
+    assert {topic: len(messages) for topic, messages in read_messages(path).items()} == before
+    independent = node_check(path)
+    assert independent["complete"] and independent["monotonic"]
+    assert independent["message_counts"] == before
+    assert recover_recording(path) == path  # a complete file is left alone
+
+
+def truncated_recording(path: Path, session_id: int) -> None:
+    """A recording of 3 s cut in the middle of its last chunk."""
+    recorder = SessionRecorder(path.open("wb"), SessionInfo(session_id, 1), fsync=False)
+    recorder.start()
+    for block in blocks(simulated_samples(3000), 100):
+        recorder.on_samples(1, block)
+    recorder.close()
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) * 3 // 4])
+
+
+def test_app_start_up_recovers_cut_recordings_and_marks_their_running_sessions_recovered(
+    app: FastAPI, settings: Settings, running_session_id: int, tmp_path: Path
+) -> None:
+    recordings = settings.data_dir / "recordings"
+    # Starting the session opened its recording; let go of it as a crash would, and cut the file.
+    app.state.recordings.stop(running_session_id)
+    recordings.mkdir(exist_ok=True)
+    truncated_recording(recordings / f"session-{running_session_id}.mcap", running_session_id)
+    restarted = create_app(settings, clock=FakeClock())
+    with TestClient(restarted):
+        pass
+    assert has_footer(recordings / f"session-{running_session_id}.mcap")
+    with restarted.state.session_factory() as db:
+        session = db.get(TherapySession, running_session_id)
+        assert session is not None and session.state == SessionState.RECOVERED
+        actions = db.scalars(
+            select(AuditEntry.action).where(AuditEntry.session_id == running_session_id)
+        ).all()
+        assert "session.recover" in actions
+    restarted.state.engine.dispose()
+    topics = read_messages(recordings / f"session-{running_session_id}.mcap")
+    kept = sum(body["n"] for _, body in topics["/torso_gait"])
+    assert 0 < kept < 3000
+    assert np.allclose(
+        [body["counts"]["time_s"][0] * 1e-6 for _, body in topics["/torso_gait"]],  # first count: absolute
+        simulated_samples(3000)[:kept:100, COLUMNS.index("time_s")],
+    )
+
+
+def test_a_recording_that_goes_quiet_is_readable_up_to_its_last_sample_within_two_seconds(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "quiet.mcap"
+    recorder = SessionRecorder(path.open("wb"), SessionInfo(1, 1))
+    recorder.start()
+    for block in blocks(simulated_samples(250), 25):
+        recorder.on_samples(1, block)
+    deadline = time.monotonic() + 2 * (IDLE_FLUSH_S + CHUNK_DATA_S)
+    kept = 0
+    while kept < 250 and time.monotonic() < deadline:
+        time.sleep(0.05)
+        topics = read_messages(path, truncated=True)
+        kept = sum(body["n"] for _, body in topics.get("/joints", []))
+    recorder.close()
+    assert kept == 250

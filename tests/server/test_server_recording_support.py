@@ -1,0 +1,126 @@
+"""Helpers shared by the recording and report tests: simulated samples, publishing, reading back."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from collections import defaultdict
+from collections.abc import Iterator
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader, make_reader
+
+from cowalk.gait_analysis import heel_strike_indices
+from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
+from cowalk.simulator.telemetry import COLUMNS
+from server.live.hub import SampleBlock, TelemetryHub
+from server.recording.channels import BLOCK_SAMPLES, POSE_DECIMATION, REVIEW_DECIMATION, grouped_columns
+
+FloatArray = npt.NDArray[np.float64]
+REPO = Path(__file__).resolve().parents[2]
+MCAP_CHECK = REPO / "tools" / "mcap_check"
+GROUP_TOPICS = ("/joints", "/pulleys", "/feet", "/torso_gait")
+
+
+@cache
+def simulated_samples(n: int, seed: int = 7) -> FloatArray:
+    """``n`` samples (1 kHz) of the simulated orthosis, columns ``COLUMNS`` (read-only)."""
+    rows = SimulatedOrthosis(SimulationConfig(seed=seed)).run(n).samples
+    rows.setflags(write=False)
+    return rows
+
+
+def blocks(rows: FloatArray, size: int, columns: tuple[str, ...] = COLUMNS) -> Iterator[SampleBlock]:
+    """The rows cut into consecutive ``SampleBlock`` s of ``size`` rows."""
+    for start in range(0, rows.shape[0], size):
+        yield SampleBlock(columns, np.array(rows[start : start + size]))
+
+
+def publish(hub: TelemetryHub, device_id: int, rows: FloatArray, size: int = 100) -> None:
+    """Publishes the rows on the hub as blocks of ``size``."""
+    for block in blocks(rows, size):
+        hub.publish_samples(device_id, block)
+
+
+def heel_strike_count(rows: FloatArray, columns: tuple[str, ...] = COLUMNS) -> int:
+    """Heel strikes of both legs (stance rising edges) in a contiguous record."""
+    return sum(heel_strike_indices(rows[:, columns.index(f"{leg}_stance")]).size for leg in ("left", "right"))
+
+
+def expected_sample_counts(n_samples: int, n_events: dict[str, int] | None = None) -> dict[str, int]:
+    """Messages per topic of a contiguous recording of ``n_samples``: blocks of 100, review at 50 Hz,
+    poses every 33rd sample."""
+    counts = dict.fromkeys(GROUP_TOPICS, -(-n_samples // BLOCK_SAMPLES))
+    counts |= {f"/review{topic}": -(-n_samples // REVIEW_DECIMATION) for topic in GROUP_TOPICS}
+    counts["/tf"] = -(-n_samples // POSE_DECIMATION)
+    return counts | (n_events or {})
+
+
+def read_messages(path: Path, *, truncated: bool = False) -> dict[str, list[tuple[int, dict[str, Any]]]]:
+    """(log time, decoded JSON) per topic, in file order, with the Python ``mcap`` reader.
+
+    ``truncated``: read a file without footer with ``NonSeekingReader`` (``make_reader`` returns
+    nothing from one) up to where its data is cut.
+    """
+    topics: dict[str, list[tuple[int, dict[str, Any]]]] = defaultdict(list)
+    with path.open("rb") as stream:
+        reader = NonSeekingReader(stream) if truncated else make_reader(stream)
+        try:
+            for _schema, channel, message in reader.iter_messages(log_time_order=False):
+                topics[channel.topic].append((message.log_time, json.loads(message.data)))
+        except EndOfFile:
+            assert truncated, f"{path} ends early"
+    return dict(topics)
+
+
+def decoded_group(messages: list[tuple[int, dict[str, Any]]]) -> dict[str, FloatArray]:
+    """A group's full-rate columns decoded from its block messages: running sums of the delta-coded
+    counts (nulls skipped) times the quantum; null → NaN."""
+    columns: dict[str, list[float]] = defaultdict(list)
+    for _log_time, body in messages:
+        assert body["coding"] == "delta"
+        for name, deltas in body["counts"].items():
+            quantum, count = body["quantum"][name], 0
+            for delta in deltas:
+                if delta is None:
+                    columns[name].append(np.nan)
+                else:
+                    count += delta
+                    columns[name].append(count * quantum)
+    return {name: np.array(values) for name, values in columns.items()}
+
+
+def assert_samples_match(
+    topics: dict[str, list[tuple[int, dict[str, Any]]]], rows: FloatArray, columns: tuple[str, ...] = COLUMNS
+) -> None:
+    """Every recorded full-rate value equals the published one within half its quantum."""
+    for group, names in grouped_columns(columns).items():
+        decoded = decoded_group(topics[f"/{group}"])
+        for name in names:
+            published = rows[: decoded[name].size, columns.index(name)]
+            assert decoded[name].size == rows.shape[0], name
+            quantum = topics[f"/{group}"][0][1]["quantum"][name]
+            both_nan = np.isnan(published) & np.isnan(decoded[name])
+            error = np.where(both_nan, 0.0, np.abs(decoded[name] - published))
+            assert np.all(error <= 0.5 * quantum * (1 + 1e-9) + 1e-12), name
+
+
+def node_check(path: Path) -> dict[str, Any]:
+    """The independent reader's view of a file (``node tools/mcap_check/check.mjs``)."""
+    if not (MCAP_CHECK / "node_modules" / "@mcap" / "core").is_dir():
+        raise AssertionError("the independent reader is not installed: run npm ci --prefix tools/mcap_check")
+    done = subprocess.run(
+        ["node", str(MCAP_CHECK / "check.mjs"), str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    result: dict[str, Any] = json.loads(done.stdout)
+    return result
