@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from cowalk import __version__
 from cowalk.errors import CowalkError
-from cowalk_cli import bridge, demo, design, server_cmd, sim
+from cowalk_cli import bridge, demo, design, server_cmd, sim, study
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.register(subparsers)
     bridge.register(subparsers)
     server_cmd.register(subparsers)
+    study.register(subparsers)
     demo.register(subparsers)
     return parser
 

@@ -64,3 +64,19 @@ class DeviceCommandsPublic(BaseModel):
 
     data: list[DeviceCommandPublic]
     count: int
+
+
+class DeviceLinkPublic(BaseModel):
+    """The device's link to this server and what its bridge last reported."""
+
+    device_id: int
+    state: str = Field(
+        description="connected, disconnected, lost, or never (no link since the server started)"
+    )
+    batches: int = Field(description="telemetry batches received since the server started")
+    samples: int = Field(description="1 kHz samples in them")
+    decode_errors: int
+    sequence_gaps: int
+    lost_batches: int
+    connections: int
+    bridge_status: dict[str, Any] | None = Field(description="the bridge's latest status snapshot")

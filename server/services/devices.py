@@ -49,6 +49,34 @@ def register_device(
     return device, token
 
 
+def rekey_device(db: Session, clock: Clock, actor: User | None, device_id: int) -> str:
+    """Gives a device a new token (the old one stops working at once), un-revokes it, audits and commits.
+
+    Returns:
+        The new token, shown once.
+
+    Raises:
+        NotFoundError: unknown device.
+    """
+    device = DeviceRepository(db).get(device_id)
+    if device is None:
+        raise NotFoundError("device", device_id)
+    token = new_token()
+    device.token_sha256 = token_sha256(token)
+    device.revoked_at = None
+    audit.record(
+        db,
+        clock,
+        action="device.rekey",
+        target=f"device:{device.id}",
+        outcome="ok",
+        user=actor,
+        actor=None if actor else "cli",
+    )
+    db.commit()
+    return token
+
+
 def revoke_device(db: Session, clock: Clock, actor: User, device_id: int) -> Device:
     """Revokes a device's token (idempotent) and commits.
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Path, Query, Request
 
 from server.api.deps import AdminUser, ClockDep, CurrentUser, DeviceAuth, SessionDep
 from server.db.repositories import DeviceRepository
@@ -16,6 +16,7 @@ from server.schemas.devices import (
     DeviceCommandsPublic,
     DeviceCreate,
     DeviceCreatedPublic,
+    DeviceLinkPublic,
     DevicePublic,
     DevicesPublic,
 )
@@ -83,6 +84,29 @@ def read_device(device_id: DeviceId, db: SessionDep, _user: CurrentUser) -> Devi
     if device is None:
         raise NotFoundError("device", device_id)
     return DevicePublic.model_validate(device)
+
+
+@router.get("/{device_id}/link")
+def read_device_link(
+    request: Request, device_id: DeviceId, db: SessionDep, _user: CurrentUser
+) -> DeviceLinkPublic:
+    """The device's link state (browser ↔ server ↔ bridge ↔ device, the middle hop) and its counters."""
+    if DeviceRepository(db).get(device_id) is None:
+        raise NotFoundError("device", device_id)
+    links = request.app.state.device_links
+    state = links.state(device_id)
+    counters = links.counters(device_id)
+    return DeviceLinkPublic(
+        device_id=device_id,
+        state="never" if state is None else str(state),
+        batches=counters.batches,
+        samples=counters.samples,
+        decode_errors=counters.decode_errors,
+        sequence_gaps=counters.sequence_gaps,
+        lost_batches=counters.lost_batches,
+        connections=counters.connections,
+        bridge_status=links.status(device_id),
+    )
 
 
 @router.post("/{device_id}/revoke")
