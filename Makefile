@@ -29,6 +29,7 @@ lint:
 	$(RUN) ruff check .
 	$(RUN) ruff format --check .
 	$(RUN) lint-imports
+	$(RUN) hadolint docker/Dockerfile
 
 typecheck:
 	$(RUN) mypy

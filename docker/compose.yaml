@@ -1,0 +1,34 @@
+# The server and one simulated orthosis with its bridge. First create an admin and register the device:
+#   docker compose run --rm server cowalk admin create --username admin
+#   then POST /api/v1/devices (as admin) and put the token it returns in .env as COWALK_DEVICE_TOKEN.
+# The simulated device and its bridge share one container: their CAN link is in-process (virtual buses).
+name: cowalk
+
+services:
+  server:
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    image: cowalk:latest
+    ports:
+      - "127.0.0.1:8000:8000"
+    volumes:
+      - cowalk-data:/data
+    restart: unless-stopped
+
+  bridge-sim:
+    image: cowalk:latest
+    depends_on:
+      - server
+    command:
+      - cowalk
+      - bridge
+      - --sim
+      - --server
+      - ws://server:8000/api/v1/devices/link
+      - --device-token
+      - ${COWALK_DEVICE_TOKEN:?register the device first, see the comment at the top}
+    restart: unless-stopped
+
+volumes:
+  cowalk-data:

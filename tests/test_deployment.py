@@ -1,0 +1,34 @@
+"""The docker/ files cannot be run here (no Docker engine): check what can be checked without one."""
+
+import re
+import tomllib
+from pathlib import Path
+
+import yaml
+
+from cowalk_cli.main import build_parser
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCKER = ROOT / "docker"
+
+
+def test_every_compose_command_is_a_valid_cowalk_command() -> None:
+    compose = yaml.safe_load((DOCKER / "compose.yaml").read_text("utf-8"))
+    parser = build_parser()
+    commands = [s["command"] for s in compose["services"].values() if "command" in s]
+    assert commands
+    for command in commands:
+        assert command[0] == "cowalk"
+        args = [re.sub(r"\$\{[^}]*\}", "token", part) for part in command[1:]]
+        parsed = parser.parse_args(args)
+        assert callable(parsed.handler)
+
+
+def test_the_image_copies_every_package_and_runs_the_server() -> None:
+    dockerfile = (DOCKER / "Dockerfile").read_text("utf-8")
+    copied = set(re.findall(r"^COPY (\w+) \./\1$", dockerfile, flags=re.MULTILINE))
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text("utf-8"))
+    packages = set(project["tool"]["hatch"]["build"]["targets"]["wheel"]["packages"])
+    assert packages <= copied, packages - copied
+    assert 'CMD ["cowalk", "serve", "--host", "0.0.0.0", "--port", "8000"]' in dockerfile
+    assert "uv sync --locked --no-dev" in dockerfile
