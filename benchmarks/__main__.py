@@ -8,9 +8,15 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from benchmarks import bench_bridge, bench_pulley_ratio, bench_recording, bench_simulator  # noqa: E402
+from benchmarks import (  # noqa: E402
+    bench_bridge,
+    bench_ingest,
+    bench_pulley_ratio,
+    bench_recording,
+    bench_simulator,
+)
 
-BENCHMARKS = (bench_pulley_ratio, bench_simulator, bench_bridge, bench_recording)
+BENCHMARKS = (bench_pulley_ratio, bench_simulator, bench_bridge, bench_recording, bench_ingest)
 
 
 def main() -> None:
