@@ -194,8 +194,8 @@ def run() -> None:
         report(
             f"export of a 30-min-size file ({size / 1e6:.0f} MB)",
             f"{export_s:.2f} s",
-            "<= 10 s",
-            10.0 / export_s,
+            "<= 3 s",
+            3.0 / export_s,
         )
     add_s, report_s = _report_s(rows)
     report("report accumulator cost per s of data", f"{add_s * 1e3:.2f} ms", "<= 10 ms", 10e-3 / add_s)
