@@ -8,6 +8,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import APIRouter, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
+from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import CommandSinkFactory
 from server.api.errors import install_error_handlers
@@ -22,6 +23,7 @@ from server.api.routes import (
     reports,
     sessions,
     users,
+    viewer3d,
 )
 from server.core.clock import Clock, utc_now
 from server.core.config import API_V1_PREFIX, Settings
@@ -33,6 +35,7 @@ from server.recording.service import REPORTS_DIRNAME, RecordingService
 from server.recording.store import RECORDINGS_DIRNAME, LocalRecordingStore
 from server.schemas.common import ERROR_RESPONSES
 from server.services.commands import OutboxCommandSink
+from server.viewer3d.scene import Viewer3D
 
 logger = logging.getLogger(__name__)
 
@@ -52,6 +55,7 @@ def api_router() -> APIRouter:
         live,
         recordings,
         reports,
+        viewer3d,
     ):
         router.include_router(module.router)
     return router
@@ -72,8 +76,9 @@ def create_app(
 
     Returns:
         The app; ``app.state`` holds ``settings``, ``engine``, ``session_factory``, ``clock``,
-        ``command_sink_factory``, ``hub`` (the ``TelemetryHub``), ``device_links`` (``LinkSupervisor``) and
-        ``recordings`` (``RecordingService``: session recordings and reports).
+        ``command_sink_factory``, ``hub`` (the ``TelemetryHub``), ``device_links`` (``LinkSupervisor``),
+        ``recordings`` (``RecordingService``: session recordings and reports) and ``viewer3d``
+        (``Viewer3D``: the 3D view's Viser scene, started on first use).
     """
     settings = settings or Settings()
     database = open_database(settings)
@@ -83,6 +88,8 @@ def create_app(
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         _app.state.recordings.recover_after_restart(_app.state.session_factory, clock)
         yield
+        # On a worker thread: this loop must keep serving the relays while Viser closes their sockets.
+        await run_in_threadpool(_app.state.viewer3d.close)
         _app.state.recordings.close_all()
         _app.state.device_links.close()
         engine.dispose()
@@ -94,6 +101,7 @@ def create_app(
     app.state.clock = clock
     app.state.command_sink_factory = command_sink_factory
     app.state.hub = TelemetryHub()
+    app.state.viewer3d = Viewer3D(app.state.hub)
     app.state.device_links = LinkSupervisor(app.state.hub, database.session_factory, clock)
     recordings_store = LocalRecordingStore(settings.data_dir / RECORDINGS_DIRNAME)
     app.state.recordings = RecordingService(
