@@ -17,8 +17,8 @@ from typing import Any, BinaryIO
 from sqlalchemy.orm import Session, sessionmaker
 
 from cowalk.gait_report import GaitReport
-from server.core.clock import Clock
-from server.db.models import SessionState, TherapySession, User
+from server.core.clock import Clock, utc_now
+from server.db.models import AlarmSeverity, SessionState, TherapySession, User
 from server.db.repositories import (
     DeviceRepository,
     PatientRepository,
@@ -37,7 +37,7 @@ from server.recording.recorder import (
 from server.recording.store import RecordingStore
 from server.reports.accumulator import StrideArrays
 from server.reports.subscriber import ReportSubscriber
-from server.services import sessions
+from server.services import alarms, sessions
 
 logger = logging.getLogger(__name__)
 
@@ -118,6 +118,10 @@ class _Active:
     unsubscribe: list[Any]
 
 
+RECORDER_TROUBLE_ALARM_CODE = 0xFF11
+"""Server alarm: the recorder dropped samples (its queue was full)."""
+
+
 class RecordingService:
     """Records sessions and keeps their reports.
 
@@ -165,7 +169,11 @@ class RecordingService:
                 raise ConflictError(f"session {info.session_id} already has a recording") from None
 
             def trouble(event: dict[str, Any]) -> None:
+                # Called at most once a second from the publisher's thread: hand the DB work to a thread.
                 self.hub.publish_event(info.device_id, event)
+                threading.Thread(
+                    target=self._store_trouble_alarm, args=(info, event), name="recorder-alarm", daemon=True
+                ).start()
 
             recorder = SessionRecorder(
                 stream, info, on_trouble=trouble, max_queue_items=self._max_queue_items, fsync=self._fsync
@@ -180,6 +188,28 @@ class RecordingService:
             ]
             self._active[info.session_id] = _Active(recorder, report, unsubscribe)
         logger.info("session %s: recording device %s", info.session_id, info.device_id)
+
+    def _store_trouble_alarm(self, info: SessionInfo, event: dict[str, Any]) -> None:
+        """Store the recorder's trouble as a server alarm (DESIGN §7: recorder trouble is an alarm)."""
+        if self._session_factory is None:
+            return
+        dropped = event.get("dropped_samples", 0)
+        try:
+            with self._session_factory() as db:
+                alarms.raise_server_alarm(
+                    db,
+                    utc_now,
+                    code=RECORDER_TROUBLE_ALARM_CODE,
+                    text=(
+                        f"The recorder cannot keep up: {dropped} samples of this session were not recorded "
+                        "(the therapy itself is not affected)."
+                    ),
+                    severity=AlarmSeverity.WARNING,
+                    device_id=info.device_id,
+                    session_id=info.session_id,
+                )
+        except Exception:
+            logger.exception("session %s: storing the recorder-trouble alarm failed", info.session_id)
 
     def stop(self, session_id: int) -> RecordingStats | None:
         """Unsubscribes, writes the setting changes, finishes the file (summary, footer), keeps the strides.
