@@ -30,6 +30,8 @@ FloatArray = npt.NDArray[np.float64]
 LEG_NAMES = ("left", "right")
 JOINT_NAMES = ("hip", "knee")
 PULLEY_NAMES = ("a", "b")
+JOINT_SIGNAL_KINDS = ("desired", "actual", "total_error", "compliance_error", "torque", "speed")
+"""The per-joint signals a report is made of, as stride matrices (``joint_report_from_strides``)."""
 
 
 @dataclass(frozen=True)
@@ -53,9 +55,42 @@ class PulleyReport:
     """One driving pulley over the analysed strides."""
 
     torque_speed: TorqueSpeedProfile
-    peak_mean_torque_nm: float
     peak_torque_nm: float
     peak_speed_rad_s: float
+
+    @property
+    def peak_mean_torque_nm(self) -> float:
+        """Largest |mean torque| over the cycle (the paper's "maximum averaged torque", 8.09 N·m)."""
+        return self.torque_speed.peak_mean_torque_nm
+
+
+def joint_report_from_strides(
+    strides: Mapping[str, FloatArray],
+    rms_error_rad: float,
+    rms_compliance_error_rad: float,
+    peak_torque_nm: float,
+    peak_speed_rad_s: float,
+) -> JointReport:
+    """A joint's report from its (strides, phase points) matrices and its window figures.
+
+    Args:
+        strides: matrices keyed ``desired``, ``actual``, ``total_error``, ``compliance_error``, ``torque``,
+            ``speed``.
+        rms_error_rad, rms_compliance_error_rad: RMS over the analysed samples in rad.
+        peak_torque_nm, peak_speed_rad_s: peaks over the analysed samples.
+    """
+    return JointReport(
+        desired=profile_from_strides(strides["desired"]),
+        actual=profile_from_strides(strides["actual"]),
+        total_error=profile_from_strides(strides["total_error"]),
+        compliance_error=profile_from_strides(strides["compliance_error"]),
+        torque=profile_from_strides(strides["torque"]),
+        torque_speed=torque_speed_profile_from_strides(strides["speed"], strides["torque"]),
+        rms_error_rad=rms_error_rad,
+        rms_compliance_error_rad=rms_compliance_error_rad,
+        peak_torque_nm=peak_torque_nm,
+        peak_speed_rad_s=peak_speed_rad_s,
+    )
 
 
 @dataclass(frozen=True)
@@ -86,21 +121,19 @@ def _joint_report(
     desired = columns[f"{leg}_{joint}_desired_rad"]
     torque = columns[f"{leg}_{joint}_torque_nm"]
     speed = columns[f"{leg}_{joint}_velocity_rad_s"]
-
-    def strides(signal: FloatArray) -> FloatArray:
-        return stride_matrix(time_s, signal, strikes)
-
+    signals = {
+        "desired": desired,
+        "actual": actual,
+        "total_error": actual - desired,
+        "compliance_error": actual - implied,
+        "torque": torque,
+        "speed": speed,
+    }
     window = _window(time_s, strikes)
-    speed_strides, torque_strides = strides(speed), strides(torque)
-    return JointReport(
-        desired=profile_from_strides(strides(desired)),
-        actual=profile_from_strides(strides(actual)),
-        total_error=profile_from_strides(strides(actual - desired)),
-        compliance_error=profile_from_strides(strides(actual - implied)),
-        torque=profile_from_strides(torque_strides),
-        torque_speed=torque_speed_profile_from_strides(speed_strides, torque_strides),
-        rms_error_rad=rms((actual - desired)[window]),
-        rms_compliance_error_rad=rms((actual - implied)[window]),
+    return joint_report_from_strides(
+        {name: stride_matrix(time_s, signal, strikes) for name, signal in signals.items()},
+        rms_error_rad=rms(signals["total_error"][window]),
+        rms_compliance_error_rad=rms(signals["compliance_error"][window]),
         peak_torque_nm=float(np.max(np.abs(torque[window]))),
         peak_speed_rad_s=float(np.max(np.abs(speed[window]))),
     )
@@ -118,7 +151,6 @@ def _pulley_report(
     window = _window(time_s, strikes)
     return PulleyReport(
         torque_speed=profile,
-        peak_mean_torque_nm=profile.peak_mean_torque_nm,
         peak_torque_nm=float(np.max(np.abs(torque[window]))),
         peak_speed_rad_s=float(np.max(np.abs(speed[window]))),
     )

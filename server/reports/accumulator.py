@@ -25,11 +25,19 @@ from cowalk.cable_differential import PulleyRatios, joint_from_pulley
 from cowalk.errors import ParameterError
 from cowalk.gait_analysis import (
     PHASE_GRID_POINTS,
-    profile_from_strides,
     stride_matrix,
     torque_speed_profile_from_strides,
 )
-from cowalk.gait_report import JOINT_NAMES, LEG_NAMES, PULLEY_NAMES, GaitReport, JointReport, PulleyReport
+from cowalk.gait_report import (
+    JOINT_NAMES,
+    JOINT_SIGNAL_KINDS,
+    LEG_NAMES,
+    PULLEY_NAMES,
+    GaitReport,
+    JointReport,
+    PulleyReport,
+    joint_report_from_strides,
+)
 from server.errors import ConflictError
 from server.live.hub import SampleBlock
 
@@ -292,15 +300,8 @@ class StrideArrays:
             signal = {name: arrays.matrices[:, i, :] for i, name in enumerate(SIGNALS)}
             for joint in JOINT_NAMES:
                 count = totals[_STAT["count"]]
-                joints[f"{leg}_{joint}"] = JointReport(
-                    desired=profile_from_strides(signal[f"{joint}.desired"]),
-                    actual=profile_from_strides(signal[f"{joint}.actual"]),
-                    total_error=profile_from_strides(signal[f"{joint}.total_error"]),
-                    compliance_error=profile_from_strides(signal[f"{joint}.compliance_error"]),
-                    torque=profile_from_strides(signal[f"{joint}.torque"]),
-                    torque_speed=torque_speed_profile_from_strides(
-                        signal[f"{joint}.speed"], signal[f"{joint}.torque"]
-                    ),
+                joints[f"{leg}_{joint}"] = joint_report_from_strides(
+                    {kind: signal[f"{joint}.{kind}"] for kind in JOINT_SIGNAL_KINDS},
                     rms_error_rad=float(np.sqrt(totals[_STAT[f"{joint}.error_sq"]] / count)),
                     rms_compliance_error_rad=float(np.sqrt(totals[_STAT[f"{joint}.compliance_sq"]] / count)),
                     peak_torque_nm=float(peaks[_STAT[f"{joint}.peak_torque"]]),
@@ -312,7 +313,6 @@ class StrideArrays:
                 )
                 pulleys[f"{leg}_{pulley}"] = PulleyReport(
                     torque_speed=profile,
-                    peak_mean_torque_nm=profile.peak_mean_torque_nm,
                     peak_torque_nm=float(peaks[_STAT[f"pulley_{pulley}.peak_torque"]]),
                     peak_speed_rad_s=float(peaks[_STAT[f"pulley_{pulley}.peak_speed"]]),
                 )

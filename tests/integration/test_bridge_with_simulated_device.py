@@ -217,7 +217,7 @@ def test_killing_the_simulator_process_flags_every_node_lost_within_a_second(tmp
         assert line[0] == "PORT", line
         bridge = Bridge.open(f"socketcand:127.0.0.1:{line[1]}")
         bridge.start()
-        nodes = bridge
+        nodes = bridge  # not Optional, for the closures below
         assert _until(  # every node of both buses heard
             lambda: (
                 all(n.state is NodeState.OPERATIONAL for n in nodes.status().nodes)

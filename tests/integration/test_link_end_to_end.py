@@ -28,22 +28,9 @@ from server.db.models import CommandKind, CommandState, DeviceCommand, Role
 from server.device_link.supervisor import LinkState, LinkSupervisor
 from server.main import create_app
 from server.services.accounts import create_user
+from tests.server.server_helpers import API, PASSWORD, PATIENT
 
-API = "/api/v1"
-PASSWORD = "correct horse battery"
 LOST_TIMEOUT_S = 1.0
-PATIENT = {
-    "body_mass_kg": 62.0,
-    "height_m": 1.70,
-    "paretic_side": "left",
-    "stride_length_m": 1.2,
-    "assistance_left_min": 0.2,
-    "assistance_left_max": 0.9,
-    "assistance_right_min": 0.0,
-    "assistance_right_max": 0.6,
-    "gait_speed_min_km_h": 1.5,
-    "gait_speed_max_km_h": 3.0,
-}
 
 
 def _until(condition: Callable[[], bool], timeout_s: float) -> bool:
