@@ -76,13 +76,14 @@ class TelemetryHub:
 
         return unsubscribe
 
-    def _listeners(self, device_id: int) -> list[TelemetrySubscriber]:
+    def listeners(self, device_id: int) -> list[TelemetrySubscriber]:
+        """Who currently gets the device's telemetry (its own listeners, then those of every device)."""
         with self._lock:
             return [*self._subscribers.get(device_id, []), *self._subscribers.get(None, [])]
 
     def publish_samples(self, device_id: int, block: SampleBlock) -> None:
         """Hand a block to every listener of the device."""
-        for subscriber in self._listeners(device_id):
+        for subscriber in self.listeners(device_id):
             try:
                 subscriber.on_samples(device_id, block)
             except Exception:
@@ -90,7 +91,7 @@ class TelemetryHub:
 
     def publish_event(self, device_id: int, event: dict[str, Any]) -> None:
         """Hand an event to every listener of the device."""
-        for subscriber in self._listeners(device_id):
+        for subscriber in self.listeners(device_id):
             try:
                 subscriber.on_event(device_id, event)
             except Exception:

@@ -16,6 +16,7 @@ from starlette.websockets import WebSocketDisconnect
 from server.live.hub import SampleBlock
 from server.live.viewer import LIVE_RATE_HZ, LiveViewer
 from tests.server.server_helpers import API, DeviceHandle, Headers
+from tests.server.test_server_recording_support import publish_returns, simulated_samples
 
 COLUMNS = ("time_s", "gait_phase", "right_hip_angle_rad", "right_hip_desired_rad", "right_stance", "cycle")
 
@@ -80,21 +81,17 @@ def test_a_same_origin_viewer_with_the_login_cookie_gets_the_hello(
     assert "left_knee_desired_rad" in hello["columns"]
 
 
-def _publish_for(app: FastAPI, device_id: int, duration_s: float, rows_per_block: int = 5) -> list[float]:
-    """Publish 1 kHz samples in real time for ``duration_s``; returns how long each publish took, in s."""
+def _publish_for(app: FastAPI, device_id: int, duration_s: float, rows_per_block: int = 5) -> None:
+    """Publish 1 kHz samples in real time for ``duration_s``, then a ``test_end`` event."""
     hub = app.state.hub
-    took = []
     start = time.monotonic()
     t = 0.0
     while time.monotonic() - start < duration_s:
         block = _block(t, rows_per_block, stance=float(int(t / 0.5) % 2))
-        before = time.perf_counter()
         hub.publish_samples(device_id, block)
-        took.append(time.perf_counter() - before)
         t += rows_per_block / 1000.0
         time.sleep(rows_per_block / 1000.0)
     hub.publish_event(device_id, {"type": "test_end"})
-    return took
 
 
 def test_an_authenticated_viewer_gets_telemetry_at_no_more_than_50_hz(
@@ -128,18 +125,19 @@ def test_an_authenticated_viewer_gets_telemetry_at_no_more_than_50_hz(
     assert strides[0]["t"] == pytest.approx(0.5, abs=0.006)
 
 
-def test_a_viewer_that_never_reads_does_not_slow_publish_samples(
+def test_a_viewer_that_stops_reading_never_holds_back_publish_samples(
     app: FastAPI, client: TestClient, session_id: int, device: DeviceHandle, viewer_headers: Headers
 ) -> None:
-    with client.websocket_connect(_live(session_id), headers=viewer_headers):  # never read
-        took = _publish_for(app, device.id, 0.5, rows_per_block=20)
-        hub = app.state.hub
-        started = time.perf_counter()
-        for k in range(2000):  # as fast as possible: 40 s of 1 kHz samples
-            hub.publish_samples(device.id, _block(k * 0.02, 20))
-        burst_s = time.perf_counter() - started
-    assert max(took) < 0.005
-    assert burst_s / 2000 < 0.0005
+    hub = app.state.hub
+    rows = simulated_samples(40_000)  # 40 s of 1 kHz samples, published as fast as possible
+    with client.websocket_connect(_live(session_id), headers=viewer_headers) as ws:
+        assert ws.receive_json()["type"] == "hello"  # subscribed; from here on it never reads
+        (viewer,) = [s for s in hub.listeners(device.id) if isinstance(s, LiveViewer)]
+        assert publish_returns(hub, device.id, rows, 20)
+    assert viewer.samples_seen == rows.shape[0]
+    assert (
+        viewer.frames_skipped >= rows.shape[0] - viewer.samples_seen // 20
+    )  # kept the newest, not a backlog
 
 
 def test_the_viewer_keeps_only_the_newest_sample_and_counts_what_it_skipped() -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 import json
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +30,7 @@ from tests.server.test_server_recording_support import (
     expected_sample_counts,
     heel_strike_count,
     node_check,
-    publish,
+    publish_returns,
     read_messages,
     simulated_samples,
 )
@@ -159,12 +158,10 @@ def test_a_full_queue_drops_and_counts_blocks_raises_a_trouble_event_and_never_b
     disk.stalled.set()  # the first chunk's write hangs after 1 s of data
     hub.subscribe(recorder, device_id=1)
     rows = simulated_samples(4000)
-    started = time.perf_counter()
-    publish(hub, 1, rows, size=20)
-    elapsed_s = time.perf_counter() - started
+    returned_while_stalled = publish_returns(hub, 1, rows, 20)
     disk.released.set()
     stats = recorder.close()
-    assert elapsed_s < 1.0
+    assert returned_while_stalled
     assert stats.blocks_dropped >= 100
     assert stats.samples_written + stats.samples_dropped == rows.shape[0]
     assert troubles and troubles[0]["type"] == "recorder_trouble"

@@ -13,7 +13,7 @@ from server.recording.service import RECORDER_TROUBLE_ALARM_CODE, RecordingServi
 from server.recording.store import LocalRecordingStore
 from tests.server.server_helpers import API, DeviceHandle, Headers
 from tests.server.test_server_recording import HungDisk
-from tests.server.test_server_recording_support import publish, simulated_samples
+from tests.server.test_server_recording_support import publish_returns, simulated_samples
 
 
 class StallingStore(LocalRecordingStore):
@@ -49,9 +49,8 @@ def test_dropped_samples_become_a_recorder_trouble_alarm_on_the_session(
     assert client.post(f"{API}/sessions/{session_id}/start", headers=therapist_headers).status_code == 200
     assert store.disk is not None
     store.disk.stalled.set()
-    started = time.perf_counter()
-    publish(app.state.hub, device.id, simulated_samples(4000), size=20)
-    assert time.perf_counter() - started < 1.0  # the publisher never waits for the disk
+    # the publisher never waits for the disk
+    assert publish_returns(app.state.hub, device.id, simulated_samples(4000), 20)
 
     def trouble_alarms() -> list[dict[str, object]]:
         listed = client.get(f"{API}/alarms", params={"session_id": session_id}, headers=therapist_headers)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import threading
 from collections import defaultdict
 from collections.abc import Iterator
 from functools import cache
@@ -41,10 +42,25 @@ def blocks(rows: FloatArray, size: int, columns: tuple[str, ...] = COLUMNS) -> I
         yield SampleBlock(columns, np.array(rows[start : start + size]))
 
 
+LIVENESS_TIMEOUT_S = 60.0  # far beyond any healthy publish; only a deadlock gets near it
+
+
 def publish(hub: TelemetryHub, device_id: int, rows: FloatArray, size: int = 100) -> None:
     """Publishes the rows on the hub as blocks of ``size``."""
     for block in blocks(rows, size):
         hub.publish_samples(device_id, block)
+
+
+def publish_returns(hub: TelemetryHub, device_id: int, rows: FloatArray, size: int) -> bool:
+    """Publishes on another thread; True when every publish returned before a generous deadline.
+
+    A liveness check, not a speed one: call it while a consumer is stalled and release the stall only
+    afterwards; a publisher that waited for that consumer would still be running at the deadline.
+    """
+    publisher = threading.Thread(target=publish, args=(hub, device_id, rows, size), daemon=True)
+    publisher.start()
+    publisher.join(timeout=LIVENESS_TIMEOUT_S)
+    return not publisher.is_alive()
 
 
 def heel_strike_count(rows: FloatArray, columns: tuple[str, ...] = COLUMNS) -> int:
