@@ -6,24 +6,42 @@ UV := $(shell command -v uv 2>/dev/null || echo "python3 -m uv")
 RUN := $(UV) run --locked
 
 MCAP_CHECK := tools/mcap_check
+WEB := web
+WEB_SOURCES := $(shell find $(WEB)/src -type f -not -name '*.test.ts' 2>/dev/null) $(WEB)/index.html \
+	$(WEB)/vite.config.ts $(WEB)/tsconfig.json $(WEB)/package-lock.json
+CHROMIUM := /usr/bin/chromium
+# apt-get needs root: as root it runs directly, otherwise through sudo.
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup demo test lint typecheck format unit bench clean
+.PHONY: setup browser demo test lint typecheck format unit web-check bench clean
 
-## setup: install uv, every Python dependency from the lock, and the Node MCAP reader (idempotent)
-setup: $(MCAP_CHECK)/node_modules/.package-lock.json
+## setup: install uv, every Python dependency from the lock, the Node packages, and build the dashboard (idempotent)
+setup: $(MCAP_CHECK)/node_modules/.package-lock.json $(WEB)/dist/index.html
 	@$(UV) --version >/dev/null 2>&1 || python3 -m pip install --quiet "uv==$(UV_VERSION)"
 	$(UV) sync --locked --quiet
+
+$(WEB)/node_modules/.package-lock.json: $(WEB)/package-lock.json
+	npm ci --prefix $(WEB) --no-audit --no-fund --loglevel=error
+
+# The dashboard the server serves at /; rebuilt when a source changes.
+$(WEB)/dist/index.html: $(WEB)/node_modules/.package-lock.json $(WEB_SOURCES)
+	npm run build --prefix $(WEB) --silent
+
+## browser: Debian's Chromium for the browser tests (Playwright cannot download browsers here)
+browser:
+	@test -x $(CHROMIUM) || { $(SUDO) apt-get update -qq && \
+		$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium; }
 
 # An independent MCAP reader (@mcap/core) for the recording tests; reinstalled when its lock changes.
 $(MCAP_CHECK)/node_modules/.package-lock.json: $(MCAP_CHECK)/package-lock.json
 	npm ci --prefix $(MCAP_CHECK) --no-audit --no-fund --ignore-scripts --loglevel=error
 
-## demo: the main job (today: the pulley-ratio design tool; later server + simulated orthosis + dashboard)
+## demo: the main job: server + simulated orthosis + bridge + dashboard on loopback
 demo: setup
 	$(RUN) cowalk demo
 
-## test: the whole suite: lint, types, architecture contracts, unit and property tests
-test: setup lint typecheck unit
+## test: the whole suite: lint, types, architecture contracts, the dashboard's checks, unit, property and browser tests
+test: setup browser lint typecheck web-check unit
 
 lint:
 	$(RUN) ruff check .
@@ -33,6 +51,12 @@ lint:
 
 typecheck:
 	$(RUN) mypy
+
+# The dashboard: its API types match the server's OpenAPI, it type-checks, and its unit tests (Vitest) pass.
+web-check:
+	cd $(WEB) && npx openapi-typescript src/api/openapi.json -o src/api/schema.d.ts --check
+	npm run typecheck --prefix $(WEB) --silent
+	npm test --prefix $(WEB) --silent
 
 unit:
 	$(RUN) pytest -q
@@ -46,4 +70,4 @@ bench: setup
 	$(RUN) python -m benchmarks
 
 clean:
-	rm -rf .venv .pytest_cache .mypy_cache .ruff_cache build dist $(MCAP_CHECK)/node_modules
+	rm -rf .venv .pytest_cache .mypy_cache .ruff_cache build dist $(MCAP_CHECK)/node_modules $(WEB)/node_modules $(WEB)/dist

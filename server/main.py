@@ -27,6 +27,7 @@ from server.api.routes import (
 )
 from server.core.clock import Clock, utc_now
 from server.core.config import API_V1_PREFIX, Settings
+from server.dashboard import mount_dashboard
 from server.db.database import open_database
 from server.device_link import routes as device_link
 from server.device_link.supervisor import LinkSupervisor
@@ -120,4 +121,5 @@ def create_app(
         )
     install_error_handlers(app)
     app.include_router(api_router())
+    mount_dashboard(app, settings.web_dir)
     return app

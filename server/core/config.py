@@ -11,6 +11,8 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 API_V1_PREFIX = "/api/v1"
 SESSION_COOKIE_NAME = "cowalk_session"
 DEVICE_TOKEN_HEADER = "X-Device-Token"
+DEFAULT_WEB_DIR = Path(__file__).resolve().parents[2] / "web" / "dist"
+"""Where ``npm run build --prefix web`` puts the dashboard (the Docker image copies it to the same place)."""
 
 
 class Settings(BaseSettings):
@@ -26,6 +28,7 @@ class Settings(BaseSettings):
         login_max_failures: failed logins before an account is locked.
         login_lockout_s: how long a locked account stays locked, in s.
         migrate_on_startup: upgrade the database to the newest schema when the app starts.
+        web_dir: the built dashboard (``index.html`` and ``assets/``) served at ``/``.
     """
 
     model_config = SettingsConfigDict(env_prefix="COWALK_", extra="ignore")
@@ -38,6 +41,7 @@ class Settings(BaseSettings):
     login_max_failures: int = Field(default=5, ge=1)
     login_lockout_s: float = Field(default=60.0, ge=0)
     migrate_on_startup: bool = True
+    web_dir: Path = DEFAULT_WEB_DIR
 
     @property
     def resolved_database_url(self) -> str:

@@ -1,0 +1,104 @@
+/**
+ * The dashboard's only door to the server: same-origin fetch with the HttpOnly login cookie.
+ *
+ * Errors come back as `ApiError` carrying the server's message and, for 422, the offending fields and bounds,
+ * so a form can show "gait_speed_km_h: must be at most 4.5" next to the right input.
+ */
+import type { components } from "./schema";
+
+export type Schemas = components["schemas"];
+export type User = Schemas["UserPublic"];
+export type Patient = Schemas["PatientPublic"];
+export type PatientCreate = Schemas["PatientCreate"];
+export type PatientUpdate = Schemas["PatientUpdate"];
+export type Device = Schemas["DevicePublic"];
+export type DeviceLink = Schemas["DeviceLinkPublic"];
+export type Session = Schemas["SessionPublic"];
+export type SessionCreate = Schemas["SessionCreate"];
+export type SessionState = Schemas["SessionState"];
+export type SettingsUpdate = Schemas["SettingsUpdate"];
+export type SettingChange = Schemas["SettingChangePublic"];
+export type Alarm = Schemas["AlarmPublic"];
+
+export const API = "/api/v1";
+
+export interface FieldError {
+  field: string;
+  message: string;
+}
+
+export class ApiError extends Error {
+  constructor(
+    readonly status: number,
+    message: string,
+    readonly fields: FieldError[] = [],
+  ) {
+    super(message);
+    this.name = "ApiError";
+  }
+}
+
+/** Called on any 401 (expired or revoked login): the app goes back to the login screen. */
+let onUnauthorized: () => void = () => undefined;
+
+export function setUnauthorizedHandler(handler: () => void): void {
+  onUnauthorized = handler;
+}
+
+/** The server's error body (`ErrorPublic`: `detail` text; `ValidationErrorPublic`: `detail` list) as an `ApiError`. */
+export function errorFromBody(status: number, body: unknown): ApiError {
+  const detail = typeof body === "object" && body !== null ? (body as Record<string, unknown>)["detail"] : undefined;
+  if (Array.isArray(detail)) {
+    const fields: FieldError[] = [];
+    for (const item of detail) {
+      if (typeof item !== "object" || item === null) continue;
+      const entry = item as Record<string, unknown>;
+      const location = Array.isArray(entry["loc"]) ? (entry["loc"] as unknown[]) : [];
+      const field = location.filter((part) => part !== "body" && part !== "query" && part !== "path").join(".");
+      fields.push({ field, message: String(entry["msg"] ?? "invalid") });
+    }
+    const message = fields.map((f) => (f.field ? `${f.field}: ${f.message}` : f.message)).join("; ");
+    return new ApiError(status, message || `request refused (HTTP ${status})`, fields);
+  }
+  const message = typeof detail === "string" && detail ? detail : `request failed (HTTP ${status})`;
+  return new ApiError(status, message);
+}
+
+export async function api<T>(method: string, path: string, body?: unknown): Promise<T> {
+  const init: RequestInit = { method, credentials: "same-origin", headers: { Accept: "application/json" } };
+  if (body !== undefined) {
+    init.body = JSON.stringify(body);
+    (init.headers as Record<string, string>)["Content-Type"] = "application/json";
+  }
+  let response: Response;
+  try {
+    response = await fetch(`${API}${path}`, init);
+  } catch {
+    throw new ApiError(0, "the server cannot be reached");
+  }
+  const text = await response.text();
+  let parsed: unknown = undefined;
+  if (text) {
+    try {
+      parsed = JSON.parse(text);
+    } catch {
+      parsed = undefined;
+    }
+  }
+  if (!response.ok) {
+    if (response.status === 401 && path !== "/auth/login") onUnauthorized();
+    throw errorFromBody(response.status, parsed);
+  }
+  return parsed as T;
+}
+
+export const get = <T>(path: string): Promise<T> => api<T>("GET", path);
+export const post = <T>(path: string, body?: unknown): Promise<T> => api<T>("POST", path, body ?? {});
+export const put = <T>(path: string, body: unknown): Promise<T> => api<T>("PUT", path, body);
+export const patch = <T>(path: string, body: unknown): Promise<T> => api<T>("PATCH", path, body);
+
+/** The live-stream WebSocket URL of a session, on the page's own origin. */
+export function liveUrl(sessionId: number, location: Location = window.location): string {
+  const scheme = location.protocol === "https:" ? "wss:" : "ws:";
+  return `${scheme}//${location.host}${API}/sessions/${sessionId}/live`;
+}

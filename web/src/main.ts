@@ -1,0 +1,67 @@
+/** The dashboard's entry: who is signed in, then the screen the hash names. */
+import "uplot/dist/uPlot.min.css";
+import "./style.css";
+import { get, setUnauthorizedHandler, type User } from "./api/client";
+import { h } from "./dom";
+import { devicesPage } from "./pages/devices";
+import { loginPage } from "./pages/login";
+import { patientsPage } from "./pages/patients";
+import { matchRoute, navigate, type Page, type Route } from "./router";
+import { frame } from "./ui/layout";
+
+export const ROUTES: readonly Route[] = [
+  { name: "login", pattern: "/login" },
+  { name: "patients", pattern: "/patients" },
+  { name: "devices", pattern: "/devices" },
+];
+
+const PAGES: Record<string, Page> = {
+  patients: patientsPage,
+  devices: devicesPage,
+};
+
+/** Which navigation tab a screen belongs to. */
+const TAB: Record<string, string> = { session: "patients", report: "patients" };
+
+const root = document.getElementById("app")!;
+let user: User | null = null;
+let cleanup: (() => void) | void = undefined;
+
+async function whoAmI(): Promise<User | null> {
+  try {
+    return await get<User>("/users/me");
+  } catch {
+    return null;
+  }
+}
+
+async function render(): Promise<void> {
+  if (cleanup) cleanup();
+  cleanup = undefined;
+  const match = matchRoute(ROUTES, window.location.hash);
+  if (!match || match.name === "login") {
+    user = null;
+    if (!match || window.location.hash !== "#/login") {
+      user = await whoAmI();
+      if (user) return navigate("/patients");
+    }
+    loginPage(root, () => {
+      user = null;
+      navigate("/patients");
+      void render();
+    });
+    return;
+  }
+  user ??= await whoAmI();
+  if (!user) return navigate("/login");
+  const content = h("div", { class: `page page-${match.name}` });
+  root.replaceChildren(frame(user, TAB[match.name] ?? match.name, content));
+  cleanup = PAGES[match.name]!(content, match.params);
+}
+
+setUnauthorizedHandler(() => {
+  user = null;
+  navigate("/login");
+});
+window.addEventListener("hashchange", () => void render());
+void render();

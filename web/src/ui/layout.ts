@@ -1,0 +1,33 @@
+/** The frame around every signed-in screen: product name, navigation, who is signed in, sign out. */
+import { post, type User } from "../api/client";
+import { h } from "../dom";
+
+export function frame(user: User, active: string, content: HTMLElement): HTMLElement {
+  const link = (name: string, href: string, label: string) =>
+    h("a", { href, class: name === active ? "active" : undefined, "aria-current": name === active ? "page" : undefined }, label);
+  const logout = async () => {
+    try {
+      await post("/auth/logout");
+    } finally {
+      window.location.hash = "/login";
+    }
+  };
+  return h(
+    "div",
+    { class: "frame" },
+    h(
+      "header",
+      { class: "topbar" },
+      h("strong", { class: "brand" }, "COWALK-Mobile 2"),
+      h("nav", {}, link("patients", "#/patients", "Patients"), link("devices", "#/devices", "Devices"), link("design", "#/design", "Design")),
+      h("span", { class: "who", "data-testid": "who" }, `${user.username} · ${user.role}`),
+      h("button", { class: "quiet", type: "button", onclick: logout }, "Sign out"),
+    ),
+    h("main", { class: "content" }, content),
+  );
+}
+
+/** A one-line message under a form or list: red for errors, neutral otherwise. */
+export function notice(text: string, kind: "error" | "info" = "info"): HTMLElement {
+  return h("p", { class: `notice ${kind}`, role: kind === "error" ? "alert" : "status" }, text);
+}
