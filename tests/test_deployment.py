@@ -7,6 +7,7 @@ from pathlib import Path
 import yaml
 
 from cowalk_cli.main import build_parser
+from server.core.config import DEFAULT_WEB_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCKER = ROOT / "docker"
@@ -32,3 +33,11 @@ def test_the_image_copies_every_package_and_runs_the_server() -> None:
     assert packages <= copied, packages - copied
     assert 'CMD ["cowalk", "serve", "--host", "0.0.0.0", "--port", "8000"]' in dockerfile
     assert "uv sync --locked --no-dev" in dockerfile
+
+
+def test_the_image_builds_the_dashboard_from_its_lock_and_serves_it_from_the_default_web_dir() -> None:
+    dockerfile = (DOCKER / "Dockerfile").read_text("utf-8")
+    assert "COPY web/package.json web/package-lock.json ./" in dockerfile
+    assert "RUN npm ci" in dockerfile and "RUN npm run build" in dockerfile
+    assert "COPY --from=web /web/dist ./web/dist" in dockerfile  # /app/web/dist
+    assert DEFAULT_WEB_DIR.relative_to(ROOT).as_posix() == "web/dist"  # the image keeps the same layout
