@@ -1,13 +1,16 @@
 """``cowalk demo``: the main job on one machine: server, simulated orthosis, bridge and link, on loopback.
 
-It creates (or re-keys) the demo therapist and the simulated device, adds a demo patient when there is none,
-starts the server with uvicorn, the simulated COWALK-Mobile 2 in real time on in-process virtual CAN buses,
-the device bridge and its link to the server, prints the URLs and the demo login, and runs until Ctrl-C.
+``DemoStack`` is the whole live system in one process: it creates (or re-keys) the demo therapist and the
+simulated device, adds a demo patient when there is none, starts the server with uvicorn, the simulated
+COWALK-Mobile 2 in real time on in-process virtual CAN buses, the device bridge and its link to the server.
+``cowalk demo`` runs one until Ctrl-C; the browser tests and the dashboard benchmark start their own (port 0)
+and reach the simulated device (``stack.device.faults``) to inject faults.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import signal
 import socket
@@ -15,7 +18,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from types import FrameType
+from types import FrameType, TracebackType
 
 import uvicorn
 from sqlalchemy import select
@@ -38,6 +41,9 @@ from server.services.patients import create_patient
 DEMO_SERIAL = "SIM-0001"
 DEMO_DEVICE_NAME = "Simulated COWALK-Mobile 2"
 STARTUP_TIMEOUT_S = 30.0
+SHUTDOWN_TIMEOUT_S = 10.0
+_stack_numbers = itertools.count(1)
+"""Tells apart the virtual buses of the stacks of one process."""
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -79,33 +85,149 @@ def _prepare(session_factory: sessionmaker[Session]) -> tuple[str, str, str]:
     return username, password, token
 
 
+class DemoStack:
+    """Server, simulated orthosis (real time), bridge and link, all on ``host``; ``start()`` then ``close()``.
+
+    Also a context manager. ``close()`` ends everything ``start()`` began, also after a failed start.
+    """
+
+    def __init__(
+        self, host: str = "127.0.0.1", port: int = 0, data_dir: Path = Path("data"), seed: int = 0
+    ) -> None:
+        """Args:
+        host: address the server listens on (and the bridge connects to).
+        port: its port; 0 picks a free one (see ``base_url`` after ``start()``).
+        data_dir: the server's data folder (database, recordings), created if missing.
+        seed: seed of the simulated wearer.
+        """
+        self.host = host
+        self.settings = Settings(data_dir=data_dir)
+        self.seed = seed
+        self._requested_port = port
+        self._port: int | None = None
+        self._credentials: tuple[str, str] | None = None
+        self._device: SimulatedDevice | None = None
+        self._socket: socket.socket | None = None
+        self._server: uvicorn.Server | None = None
+        self._server_thread: threading.Thread | None = None
+        self._runner: RealtimeRunner | None = None
+        self._bridge: Bridge | None = None
+        self._link: ServerLink | None = None
+
+    def start(self) -> DemoStack:
+        """Start the server, wait until it serves, then the device, the bridge and the link."""
+        try:
+            self._start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _start(self) -> None:
+        self.settings.data_dir.mkdir(parents=True, exist_ok=True)
+        app = create_app(self.settings)
+        username, password, token = _prepare(app.state.session_factory)
+        self._credentials = (username, password)
+
+        self._socket = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._socket.bind((self.host, self._requested_port))
+        self._port = int(self._socket.getsockname()[1])
+        config = uvicorn.Config(app, ws="websockets-sansio", log_level="warning", lifespan="on")
+        self._server = uvicorn.Server(config)
+        self._server_thread = threading.Thread(
+            target=self._server.run, kwargs={"sockets": [self._socket]}, name="demo-server", daemon=True
+        )
+        self._server_thread.start()
+        deadline = time.monotonic() + STARTUP_TIMEOUT_S
+        while not self._server.started:
+            if not self._server_thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError(f"the demo server did not start on {self.base_url}")
+            time.sleep(0.05)
+
+        prefix = f"cowalk-demo-{os.getpid()}-{next(_stack_numbers)}"
+        self._device = SimulatedDevice.on_virtual_buses(prefix, SimulationConfig(seed=self.seed))
+        self._runner = RealtimeRunner(self._device)
+        self._runner.start()
+        self._bridge = Bridge.open(f"virtual:{prefix}")
+        self._bridge.start()
+        link_url = f"ws://{self.host}:{self._port}/api/v1/devices/link"
+        self._link = ServerLink(self._bridge, link_url, token, serial=DEMO_SERIAL)
+        self._link.start()
+
+    def close(self) -> None:
+        """Stop the link, bridge, device and server, in that order (idempotent)."""
+        if self._link is not None:
+            self._link.close()
+            self._link = None
+        if self._bridge is not None:
+            self._bridge.stop()
+            self._bridge.close()
+            self._bridge = None
+        if self._runner is not None:
+            self._runner.stop()
+            self._runner = None
+        if self._device is not None:
+            self._device.close()
+        if self._server is not None:
+            self._server.should_exit = True
+        if self._server_thread is not None:
+            self._server_thread.join(timeout=SHUTDOWN_TIMEOUT_S)
+            self._server_thread = None
+        if self._socket is not None:
+            self._socket.close()
+            self._socket = None
+
+    def __enter__(self) -> DemoStack:
+        return self.start()
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    @property
+    def base_url(self) -> str:
+        """``http://host:port`` of the server (the dashboard at ``/``, the API under ``/api/v1``)."""
+        if self._port is None:
+            raise RuntimeError("the demo stack is not started")
+        return f"http://{self.host}:{self._port}"
+
+    @property
+    def username(self) -> str:
+        """The demo therapist's username."""
+        return self._started_credentials()[0]
+
+    @property
+    def password(self) -> str:
+        """The demo therapist's password (new at every start)."""
+        return self._started_credentials()[1]
+
+    @property
+    def serial(self) -> str:
+        """Serial number of the simulated device."""
+        return DEMO_SERIAL
+
+    @property
+    def device(self) -> SimulatedDevice:
+        """The simulated orthosis (``device.faults`` injects faults)."""
+        if self._device is None:
+            raise RuntimeError("the demo stack is not started")
+        return self._device
+
+    @property
+    def server_running(self) -> bool:
+        """True while the server's thread runs."""
+        return self._server_thread is not None and self._server_thread.is_alive()
+
+    def _started_credentials(self) -> tuple[str, str]:
+        if self._credentials is None:
+            raise RuntimeError("the demo stack is not started")
+        return self._credentials
+
+
 def run_demo(args: argparse.Namespace) -> int:
     """Run everything until Ctrl-C (or SIGTERM)."""
-    settings = Settings(data_dir=args.data_dir)
-    settings.data_dir.mkdir(parents=True, exist_ok=True)
-    app = create_app(settings)
-    username, password, token = _prepare(app.state.session_factory)
-
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((args.host, args.port))
-    port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(app, ws="websockets-sansio", log_level="warning", lifespan="on"))
-    server_thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    server_thread.start()
-    deadline = time.monotonic() + STARTUP_TIMEOUT_S
-    while not server.started and time.monotonic() < deadline:
-        time.sleep(0.05)
-
-    prefix = f"cowalk-demo-{os.getpid()}"
-    device = SimulatedDevice.on_virtual_buses(prefix, SimulationConfig(seed=args.seed))
-    runner = RealtimeRunner(device)
-    runner.start()
-    bridge = Bridge.open(f"virtual:{prefix}")
-    bridge.start()
-    link = ServerLink(bridge, f"ws://{args.host}:{port}/api/v1/devices/link", token, serial=DEMO_SERIAL)
-    link.start()
-
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -113,26 +235,18 @@ def run_demo(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    base = f"http://{args.host}:{port}"
-    print(f"COWALK demo running. Server: {base}/api/v1 (API docs: {base}/docs)", flush=True)
-    print(f"URL {base}", flush=True)
-    print(f"LOGIN {username} {password}", flush=True)
-    print(
-        f"Device {DEMO_SERIAL} (simulated, real time) linked; data in {settings.data_dir}/. Ctrl-C stops.",
-        flush=True,
-    )
-    try:
+    with DemoStack(args.host, args.port, args.data_dir, args.seed) as stack:
+        base = stack.base_url
+        print(f"COWALK demo running. Server: {base}/api/v1 (API docs: {base}/docs)", flush=True)
+        print(f"URL {base}", flush=True)
+        print(f"LOGIN {stack.username} {stack.password}", flush=True)
+        print(
+            f"Device {stack.serial} (simulated, real time) linked; data in {stack.settings.data_dir}/. "
+            "Ctrl-C stops.",
+            flush=True,
+        )
         while not stop.wait(0.5):
-            if not server_thread.is_alive():
+            if not stack.server_running:
                 print("cowalk: error: the server stopped", file=sys.stderr)
                 return 1
-    finally:
-        link.close()
-        bridge.stop()
-        bridge.close()
-        runner.stop()
-        device.close()
-        server.should_exit = True
-        server_thread.join(timeout=10.0)
-        sock.close()
     return 0
