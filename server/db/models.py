@@ -222,7 +222,11 @@ class DeviceCommand(Base):
 
 
 class Alarm(Base):
-    """An alarm raised by the device (EMCY) or the server; never deleted, acknowledged once."""
+    """An alarm raised by the device (EMCY) or the server; never deleted, acknowledged once.
+
+    ``cleared_at`` is when the device reported the condition gone (NULL: still active, or a server alarm,
+    which nothing clears); an acknowledgement and a clear are independent.
+    """
 
     __tablename__ = "alarms"
 
@@ -240,6 +244,7 @@ class Alarm(Base):
     raised_at: Mapped[datetime] = mapped_column(UtcDateTime)
     acknowledged_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), default=None)
     acknowledged_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+    cleared_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
 
 
 class AuditEntry(Base):

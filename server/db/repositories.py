@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 
 from server.db.models import (
     Alarm,
+    AlarmSource,
     AuditEntry,
     Base,
     CommandState,
@@ -150,9 +151,26 @@ class DeviceCommandRepository(Repository[DeviceCommand]):
 
 
 class AlarmRepository(Repository[Alarm]):
-    """Alarms."""
+    """Alarms (no delete method: alarms are kept for good)."""
 
     model = Alarm
+
+    def uncleared_device_alarms(
+        self, device_id: int, *, code: int, node: int | None, bus: str | None
+    ) -> Sequence[Alarm]:
+        """The device's own alarms with this code, node and bus that were not cleared yet, oldest first."""
+        return self.db.scalars(
+            select(Alarm)
+            .where(
+                Alarm.source == AlarmSource.DEVICE,
+                Alarm.device_id == device_id,
+                Alarm.code == code,
+                Alarm.node.is_(None) if node is None else Alarm.node == node,
+                Alarm.bus.is_(None) if bus is None else Alarm.bus == bus,
+                Alarm.cleared_at.is_(None),
+            )
+            .order_by(Alarm.id)
+        ).all()
 
 
 class AuditRepository(Repository[AuditEntry]):

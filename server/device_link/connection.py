@@ -217,6 +217,15 @@ class DeviceLink:
             event["alarm_id"] = await run_in_threadpool(
                 store.store_alarm, self.session_factory, self.clock, self.device.id, report
             )
+        else:
+            cleared = await run_in_threadpool(
+                store.clear_alarm, self.session_factory, self.clock, self.device.id, report
+            )
+            event |= {
+                "alarm_id": cleared.alarm_ids[-1],
+                "cleared_alarm_ids": list(cleared.alarm_ids),
+                "matched": cleared.matched,
+            }
         self.hub.publish_event(self.device.id, event)
 
     async def _on_ack(self, ack: Ack) -> None:

@@ -141,10 +141,31 @@ def store_alarm(factory: SessionFactory, clock: Clock, device_id: int, report: A
         device = db.get(Device, device_id)
         if device is None:
             raise NotFoundError("device", device_id)
-        data = DeviceAlarmCreate(
-            code=report.code, node=report.node, bus=report.bus, text=report.text, severity=report.severity
-        )
-        return alarms.report_device_alarm(db, clock, device, data).id
+        return alarms.report_device_alarm(db, clock, device, _alarm_data(report)).id
+
+
+@dataclass(frozen=True)
+class ClearedRef:
+    """A stored clear: the alarms cleared (oldest first) and whether a raise was on record."""
+
+    alarm_ids: tuple[int, ...]
+    matched: bool
+
+
+def clear_alarm(factory: SessionFactory, clock: Clock, device_id: int, report: AlarmReport) -> ClearedRef:
+    """Marks the device's matching raised alarms cleared (``alarms.clear_device_alarm``)."""
+    with factory() as db:
+        device = db.get(Device, device_id)
+        if device is None:
+            raise NotFoundError("device", device_id)
+        cleared = alarms.clear_device_alarm(db, clock, device, _alarm_data(report))
+        return ClearedRef(tuple(alarm.id for alarm in cleared.alarms), cleared.matched)
+
+
+def _alarm_data(report: AlarmReport) -> DeviceAlarmCreate:
+    return DeviceAlarmCreate(
+        code=report.code, node=report.node, bus=report.bus, text=report.text, severity=report.severity
+    )
 
 
 def raise_link_silent(

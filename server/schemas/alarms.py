@@ -25,7 +25,7 @@ class DeviceAlarmCreate(BaseModel):
 
 
 class AlarmPublic(BaseModel):
-    """An alarm and its acknowledgement."""
+    """An alarm, its acknowledgement and (device alarms) when the device reported it cleared."""
 
     model_config = ConfigDict(from_attributes=True)
 
@@ -41,6 +41,10 @@ class AlarmPublic(BaseModel):
     raised_at: datetime
     acknowledged_by_id: int | None
     acknowledged_at: datetime | None
+    cleared_at: datetime | None = Field(
+        description="When the device reported the condition gone (UTC); null: still active. Server alarms "
+        "are never cleared."
+    )
 
 
 class AlarmsPublic(BaseModel):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 from sqlalchemy import ColumnElement
 from sqlalchemy.orm import Session
@@ -24,6 +25,22 @@ def emcy_text(code: int) -> str:
     return EMCY_TEXT.get(code, f"Device error 0x{code:04X}; see the device manual.")
 
 
+def _session_of(db: Session, device: Device, session_id: int | None) -> int | None:
+    """``session_id`` checked to be the device's, else the device's active session, if any.
+
+    Raises:
+        NotFoundError: ``session_id`` is unknown or belongs to another device.
+    """
+    sessions = TherapySessionRepository(db)
+    if session_id is not None:
+        session = sessions.get(session_id)
+        if session is None or session.device_id != device.id:
+            raise NotFoundError("session", session_id)
+        return session.id
+    active = sessions.active_on_device(device.id)
+    return active.id if active else None
+
+
 def report_device_alarm(db: Session, clock: Clock, device: Device, data: DeviceAlarmCreate) -> Alarm:
     """Stores an alarm reported by a device, audits and commits.
 
@@ -33,16 +50,7 @@ def report_device_alarm(db: Session, clock: Clock, device: Device, data: DeviceA
     Raises:
         NotFoundError: ``session_id`` is unknown or belongs to another device.
     """
-    sessions = TherapySessionRepository(db)
-    session_id: int | None
-    if data.session_id is not None:
-        session = sessions.get(data.session_id)
-        if session is None or session.device_id != device.id:
-            raise NotFoundError("session", data.session_id)
-        session_id = session.id
-    else:
-        active = sessions.active_on_device(device.id)
-        session_id = active.id if active else None
+    session_id = _session_of(db, device, data.session_id)
     alarm = AlarmRepository(db).add(
         Alarm(
             source=AlarmSource.DEVICE,
@@ -69,6 +77,92 @@ def report_device_alarm(db: Session, clock: Clock, device: Device, data: DeviceA
     db.commit()
     logger.warning("alarm %s from device %s: 0x%04X %s", alarm.id, device.serial, alarm.code, alarm.text)
     return alarm
+
+
+UNMATCHED_CLEAR_NOTE = " (reported cleared; its raise never reached the server)"
+"""Appended to the text of a cleared-only record."""
+_TEXT_MAX = 512
+
+
+@dataclass(frozen=True)
+class ClearedAlarms:
+    """What a device's "cleared" report did.
+
+    Attributes:
+        alarms: the alarms cleared now, oldest first (several if the same condition was raised more
+            than once, e.g. by a restarted bridge); with no matching raise, the one cleared-only record.
+        matched: whether a raised alarm was on record; False means the cleared-only record was stored.
+    """
+
+    alarms: list[Alarm]
+    matched: bool
+
+    @property
+    def newest(self) -> Alarm:
+        """The most recent of the cleared alarms."""
+        return self.alarms[-1]
+
+
+def clear_device_alarm(db: Session, clock: Clock, device: Device, data: DeviceAlarmCreate) -> ClearedAlarms:
+    """Marks the device's matching raised alarms cleared (same code, node and bus, not yet cleared).
+
+    Every clear is audited (``alarm.clear``). A clear without a matching raise (the raise was lost, e.g.
+    its storing failed) is not dropped: a cleared-only record is stored, raised and cleared at the same
+    instant, with ``UNMATCHED_CLEAR_NOTE`` in its text, so that the fault stays on record. Commits.
+
+    Raises:
+        NotFoundError: ``session_id`` is unknown or belongs to another device.
+    """
+    now = clock()
+    repository = AlarmRepository(db)
+    matching = list(
+        repository.uncleared_device_alarms(device.id, code=data.code, node=data.node, bus=data.bus)
+    )
+    matched = bool(matching)
+    if not matched:
+        text = (data.text or emcy_text(data.code))[: _TEXT_MAX - len(UNMATCHED_CLEAR_NOTE)]
+        matching = [
+            repository.add(
+                Alarm(
+                    source=AlarmSource.DEVICE,
+                    device_id=device.id,
+                    session_id=_session_of(db, device, data.session_id),
+                    code=data.code,
+                    node=data.node,
+                    bus=data.bus,
+                    text=text + UNMATCHED_CLEAR_NOTE,
+                    severity=data.severity,
+                    raised_at=now,
+                )
+            )
+        ]
+    for alarm in matching:
+        alarm.cleared_at = now
+        audit.record(
+            db,
+            clock,
+            action="alarm.clear",
+            target=f"alarm:{alarm.id}",
+            outcome="ok" if matched else "no_matching_raise",
+            device=device,
+            session_id=alarm.session_id,
+            requested={"code": alarm.code, "node": alarm.node, "bus": alarm.bus},
+        )
+    db.commit()
+    if matched:
+        logger.info(
+            "device %s cleared 0x%04X (alarms %s)", device.serial, data.code, [alarm.id for alarm in matching]
+        )
+    else:
+        logger.warning(
+            "device %s cleared 0x%04X (node %s, bus %s) that was never raised here; stored as alarm %s",
+            device.serial,
+            data.code,
+            data.node,
+            data.bus,
+            matching[0].id,
+        )
+    return ClearedAlarms(matching, matched)
 
 
 def raise_server_alarm(
@@ -113,10 +207,15 @@ def list_alarms(
     session_id: int | None,
     device_id: int | None,
     unacknowledged: bool,
+    active: bool = False,
     offset: int,
     limit: int,
 ) -> tuple[Sequence[Alarm], int]:
-    """Alarms matching the filters, newest first, and their total count."""
+    """Alarms matching the filters, newest first, and their total count.
+
+    ``unacknowledged``: only those nobody acknowledged; ``active``: only those not cleared (a server
+    alarm is never cleared: it stays active, acknowledged or not).
+    """
     conditions: list[ColumnElement[bool]] = []
     if session_id is not None:
         conditions.append(Alarm.session_id == session_id)
@@ -124,6 +223,8 @@ def list_alarms(
         conditions.append(Alarm.device_id == device_id)
     if unacknowledged:
         conditions.append(Alarm.acknowledged_at.is_(None))
+    if active:
+        conditions.append(Alarm.cleared_at.is_(None))
     return AlarmRepository(db).page(*conditions, offset=offset, limit=limit, newest_first=True)
 
 

@@ -17,10 +17,11 @@ from starlette.testclient import WebSocketTestSession
 from starlette.websockets import WebSocketDisconnect
 
 from cowalk.wire import PROTOCOL_VERSION, TelemetryBatch, encode_batch
-from server.db.models import CommandKind, CommandState, DeviceCommand
+from server.db.models import Alarm, AuditEntry, CommandKind, CommandState, DeviceCommand
 from server.device_link.supervisor import LinkState, LinkSupervisor
 from server.live.hub import SampleBlock
-from tests.server.server_helpers import API, DeviceHandle, Headers, set_settings
+from server.services.alarms import UNMATCHED_CLEAR_NOTE
+from tests.server.server_helpers import API, DeviceHandle, FakeClock, Headers, set_settings
 
 LINK = f"{API}/devices/link"
 COLUMNS = ("time_s", "right_hip_angle_rad", "left_hip_angle_rad")
@@ -276,6 +277,127 @@ def test_a_device_alarm_is_stored_against_the_active_session(
     assert [(a["code"], a["session_id"], a["source"]) for a in alarms["data"]] == [
         (0x4210, running_session_id, "device")
     ]
+
+
+def _alarm(state: str, code: int = 0x4210, node: int | None = 2, bus: str | None = "left") -> dict[str, Any]:
+    severity = "info" if state == "cleared" else "warning"
+    return {"type": "alarm", "state": state, "code": code, "node": node, "bus": bus, "severity": severity}
+
+
+def _alarms(client: TestClient, headers: Headers, **params: Any) -> list[dict[str, Any]]:
+    response = client.get(f"{API}/alarms", params=params, headers=headers)
+    assert response.status_code == 200, response.text
+    data: list[dict[str, Any]] = response.json()["data"]
+    assert response.json()["count"] == len(data)
+    return data
+
+
+def test_a_cleared_device_alarm_gets_its_clear_time_and_leaves_the_active_list(
+    client: TestClient,
+    device: DeviceHandle,
+    app: FastAPI,
+    clock: FakeClock,
+    therapist_headers: Headers,
+    running_session_id: int,
+) -> None:
+    collector = Collector()
+    app.state.hub.subscribe(collector, device.id)
+    with _link(client, device) as ws:
+        _hello(ws)
+        ws.send_json(_alarm("raised"))
+        ws.send_json(_alarm("raised", code=0x5530, node=3, bus="right"))
+        _round_trip(ws)
+        assert {a["code"] for a in _alarms(client, therapist_headers, active=True)} == {0x4210, 0x5530}
+        clock.advance(12)
+        ws.send_json(_alarm("cleared"))
+        _round_trip(ws)
+    by_code = {a["code"]: a for a in _alarms(client, therapist_headers, device_id=device.id)}
+    assert by_code[0x4210]["cleared_at"].startswith("2026-03-01T09:00:12")
+    assert by_code[0x4210]["raised_at"].startswith("2026-03-01T09:00:00")
+    assert by_code[0x4210]["session_id"] == running_session_id
+    assert by_code[0x5530]["cleared_at"] is None
+    assert [a["code"] for a in _alarms(client, therapist_headers, active=True)] == [0x5530]
+    assert len(_alarms(client, therapist_headers, active=False)) == 2  # false: no filter
+    # the clear leaves the acknowledgement alone: both are still to be acknowledged
+    assert len(_alarms(client, therapist_headers, unacknowledged=True)) == 2
+    events = collector.of_type("alarm")
+    assert [(e["state"], e["code"]) for e in events] == [
+        ("raised", 0x4210),
+        ("raised", 0x5530),
+        ("cleared", 0x4210),
+    ]
+    assert events[2]["alarm_id"] == events[0]["alarm_id"] == by_code[0x4210]["id"]
+    assert events[2]["matched"] is True
+    with app.state.session_factory() as db:
+        clears = db.scalars(select(AuditEntry).where(AuditEntry.action == "alarm.clear")).all()
+        assert [(e.target, e.outcome, e.device_id) for e in clears] == [
+            (f"alarm:{by_code[0x4210]['id']}", "ok", device.id)
+        ]
+        stored = db.get(Alarm, by_code[0x4210]["id"])
+        assert stored is not None and stored.cleared_at == clock.now
+
+
+def test_a_clear_matches_only_the_same_code_node_and_bus_and_clears_every_repeat_of_it(
+    client: TestClient, device: DeviceHandle, therapist_headers: Headers
+) -> None:
+    with _link(client, device) as ws:
+        _hello(ws)
+        ws.send_json(_alarm("raised"))  # raised twice (a restarted bridge reports again)
+        ws.send_json(_alarm("raised"))
+        ws.send_json(_alarm("raised", node=3))  # other node
+        ws.send_json(_alarm("raised", bus="right"))  # other bus
+        ws.send_json(_alarm("raised", node=None, bus=None))  # no node, no bus
+        ws.send_json(_alarm("cleared"))
+        _round_trip(ws)
+    active = _alarms(client, therapist_headers, active=True)  # newest first
+    assert [(a["node"], a["bus"]) for a in active] == [(None, None), (2, "right"), (3, "left")]
+    cleared = [a for a in _alarms(client, therapist_headers) if a["cleared_at"] is not None]
+    assert [(a["node"], a["bus"]) for a in cleared] == [(2, "left"), (2, "left")]
+    with _link(client, device) as ws:
+        _hello(ws)
+        ws.send_json(_alarm("cleared", node=None, bus=None))
+        _round_trip(ws)
+    assert [a["node"] for a in _alarms(client, therapist_headers, active=True)] == [2, 3]
+
+
+def test_a_clear_without_a_raise_on_record_is_kept_as_a_cleared_only_alarm(
+    client: TestClient, device: DeviceHandle, app: FastAPI, therapist_headers: Headers
+) -> None:
+    collector = Collector()
+    app.state.hub.subscribe(collector, device.id)
+    with _link(client, device) as ws:
+        _hello(ws)
+        ws.send_json(_alarm("cleared", code=0x7300))
+        _round_trip(ws)
+    [alarm] = _alarms(client, therapist_headers, device_id=device.id)
+    assert alarm["code"] == 0x7300 and alarm["severity"] == "info"
+    assert alarm["cleared_at"] == alarm["raised_at"]
+    assert alarm["text"].endswith(UNMATCHED_CLEAR_NOTE)
+    assert _alarms(client, therapist_headers, active=True) == []
+    [event] = collector.of_type("alarm")
+    assert (event["alarm_id"], event["matched"]) == (alarm["id"], False)
+    with app.state.session_factory() as db:
+        outcomes = db.scalars(select(AuditEntry.outcome).where(AuditEntry.action == "alarm.clear")).all()
+    assert outcomes == ["no_matching_raise"]
+
+
+def test_the_active_filter_combines_with_the_others(
+    client: TestClient, device: DeviceHandle, therapist_headers: Headers, running_session_id: int
+) -> None:
+    with _link(client, device) as ws:
+        _hello(ws)
+        ws.send_json(_alarm("raised"))
+        ws.send_json(_alarm("raised", code=0x5530))
+        _round_trip(ws)
+    first = _alarms(client, therapist_headers)[-1]  # newest first: the 0x4210 one
+    assert client.post(f"{API}/alarms/{first['id']}/ack", headers=therapist_headers).status_code == 200
+    assert [a["code"] for a in _alarms(client, therapist_headers, active=True, unacknowledged=True)] == [
+        0x5530
+    ]
+    assert len(_alarms(client, therapist_headers, active=True, session_id=running_session_id)) == 2
+    assert _alarms(client, therapist_headers, active=True, device_id=device.id + 1) == []
+    bad = client.get(f"{API}/alarms", params={"active": "maybe"}, headers=therapist_headers)
+    assert bad.status_code == 422
 
 
 class ManualClock:

@@ -11,7 +11,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import inspect, text
+from sqlalchemy import create_engine, inspect, text
 
 from server.core.config import Settings
 from server.db.migrate import MIGRATIONS_DIR, alembic_config
@@ -37,6 +37,31 @@ def test_the_first_revision_downgrades_cleanly(tmp_path: Path) -> None:
     engine = create_app(Settings(data_dir=tmp_path)).state.engine
     command.downgrade(alembic_config(engine), "base")
     assert set(inspect(engine).get_table_names()) == {"alembic_version"}
+    engine.dispose()
+
+
+def test_upgrading_a_0001_database_keeps_its_alarms_uncleared_and_downgrading_drops_only_cleared_at(
+    tmp_path: Path,
+) -> None:
+    engine = create_engine(f"sqlite:///{(tmp_path / 'cowalk.db').as_posix()}")
+    config = alembic_config(engine)
+    command.upgrade(config, "0001")
+    with engine.begin() as connection:
+        connection.execute(
+            text(
+                "INSERT INTO alarms (source, code, text, severity, raised_at) "
+                "VALUES ('device', 16912, 'drive over temperature', 'warning', '2026-03-01 09:00:00')"
+            )
+        )
+    command.upgrade(config, "head")
+    with engine.connect() as connection:
+        row = connection.execute(text("SELECT code, text, cleared_at FROM alarms")).one()
+    assert tuple(row) == (16912, "drive over temperature", None)
+    command.downgrade(config, "0001")
+    columns = {column["name"] for column in inspect(engine).get_columns("alarms")}
+    assert "cleared_at" not in columns and {"code", "acknowledged_at"} <= columns
+    with engine.connect() as connection:
+        assert connection.execute(text("SELECT count(*) FROM alarms")).scalar_one() == 1
     engine.dispose()
 
 

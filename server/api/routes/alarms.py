@@ -26,15 +26,17 @@ def list_alarms(
     session_id: FilterId = None,
     device_id: FilterId = None,
     unacknowledged: bool = False,
+    active: Annotated[bool, Query(description="Only alarms not cleared (raised and still on).")] = False,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> AlarmsPublic:
-    """Alarms, newest first, filtered by session, device or acknowledgement."""
+    """Alarms, newest first, filtered by session, device, acknowledgement or whether still active."""
     rows, count = alarms.list_alarms(
         db,
         session_id=session_id,
         device_id=device_id,
         unacknowledged=unacknowledged,
+        active=active,
         offset=offset,
         limit=limit,
     )

@@ -13,7 +13,7 @@ export interface paths {
         };
         /**
          * List Alarms
-         * @description Alarms, newest first, filtered by session, device or acknowledgement.
+         * @description Alarms, newest first, filtered by session, device, acknowledgement or whether still active.
          */
         get: operations["list_alarms_api_v1_alarms_get"];
         put?: never;
@@ -660,7 +660,7 @@ export interface components {
     schemas: {
         /**
          * AlarmPublic
-         * @description An alarm and its acknowledgement.
+         * @description An alarm, its acknowledgement and (device alarms) when the device reported it cleared.
          */
         AlarmPublic: {
             /** Acknowledged At */
@@ -669,6 +669,11 @@ export interface components {
             acknowledged_by_id: number | null;
             /** Bus */
             bus: string | null;
+            /**
+             * Cleared At
+             * @description When the device reported the condition gone (UTC); null: still active. Server alarms are never cleared.
+             */
+            cleared_at: string | null;
             /** Code */
             code: number;
             /** Device Id */
@@ -1425,6 +1430,8 @@ export interface operations {
                 session_id?: number | null;
                 device_id?: number | null;
                 unacknowledged?: boolean;
+                /** @description Only alarms not cleared (raised and still on). */
+                active?: boolean;
                 offset?: number;
                 limit?: number;
             };
