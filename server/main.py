@@ -103,7 +103,13 @@ def create_app(
     app.state.command_sink_factory = command_sink_factory
     app.state.hub = TelemetryHub()
     app.state.viewer3d = Viewer3D(app.state.hub)
-    app.state.device_links = LinkSupervisor(app.state.hub, database.session_factory, clock)
+    app.state.device_links = LinkSupervisor(
+        app.state.hub,
+        database.session_factory,
+        clock,
+        keepalive_s=settings.link_keepalive_s,
+        lost_timeout_s=settings.link_lost_timeout_s,
+    )
     recordings_store = LocalRecordingStore(settings.data_dir / RECORDINGS_DIRNAME)
     app.state.recordings = RecordingService(
         app.state.hub,

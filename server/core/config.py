@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import timedelta
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 API_V1_PREFIX = "/api/v1"
@@ -29,6 +29,10 @@ class Settings(BaseSettings):
         login_lockout_s: how long a locked account stays locked, in s.
         migrate_on_startup: upgrade the database to the newest schema when the app starts.
         web_dir: the built dashboard (``index.html`` and ``assets/``) served at ``/``.
+        link_keepalive_s: how often the server pings each bridge, in s (sent to the bridge in ``welcome``).
+        link_lost_timeout_s: silence after which a device is LOST and the "device link silent" alarm is
+            raised, in s; must exceed ``link_keepalive_s`` (the default is 3 missed pings). The bridge
+            uses the same value to give up on a silent server.
     """
 
     model_config = SettingsConfigDict(env_prefix="COWALK_", extra="ignore")
@@ -42,6 +46,17 @@ class Settings(BaseSettings):
     login_lockout_s: float = Field(default=60.0, ge=0)
     migrate_on_startup: bool = True
     web_dir: Path = DEFAULT_WEB_DIR
+    link_keepalive_s: float = Field(default=1.0, gt=0, le=60)
+    link_lost_timeout_s: float = Field(default=3.0, gt=0, le=600)
+
+    @model_validator(mode="after")
+    def _lost_timeout_exceeds_keepalive(self) -> Settings:
+        if self.link_lost_timeout_s <= self.link_keepalive_s:
+            raise ValueError(
+                f"link_lost_timeout_s ({self.link_lost_timeout_s:g} s) must be longer than "
+                f"link_keepalive_s ({self.link_keepalive_s:g} s): a link would be lost between two pings"
+            )
+        return self
 
     @property
     def resolved_database_url(self) -> str:

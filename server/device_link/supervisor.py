@@ -26,11 +26,13 @@ from server.live.hub import TelemetryHub
 logger = logging.getLogger(__name__)
 
 KEEPALIVE_S = 1.0
-"""The server pings the bridge this often, in s (given to the bridge in ``welcome``)."""
+"""Default ping interval, in s (``Settings.link_keepalive_s``; given to the bridge in ``welcome``)."""
 LINK_LOST_TIMEOUT_S = 3.0
-"""Nothing from a bridge for this long (3 missed pings) and its device is LOST, in s."""
+"""Default silence after which a device is LOST (3 missed pings), in s (``Settings.link_lost_timeout_s``)."""
 WATCHDOG_PERIOD_S = 0.1
-"""The watchdog looks at every device this often, in s."""
+"""The watchdog looks at every device this often, in s (more often for a lost timeout under 1 s)."""
+WATCHDOG_CHECKS_PER_TIMEOUT = 10
+"""The watchdog looks at least this many times per lost timeout (a LOST is late by 1/10 of it at most)."""
 
 
 class LinkState(enum.StrEnum):
@@ -85,8 +87,11 @@ class LinkSupervisor:
         session_factory: the app's database sessions (for the alarm).
         clock: the UTC clock of stored rows.
         keepalive_s: ping interval, in s.
-        lost_timeout_s: silence after which a device is LOST, in s.
+        lost_timeout_s: silence after which a device is LOST, in s; longer than ``keepalive_s``.
         monotonic: the timeout clock in s (tests may pass their own and call ``check``).
+
+    Raises:
+        ValueError: a timeout that is not positive, or a lost timeout not longer than the keep-alive.
     """
 
     def __init__(
@@ -99,11 +104,17 @@ class LinkSupervisor:
         lost_timeout_s: float = LINK_LOST_TIMEOUT_S,
         monotonic: Callable[[], float] = time.monotonic,
     ) -> None:
+        if not 0.0 < keepalive_s < lost_timeout_s:
+            raise ValueError(
+                f"expected 0 < keepalive_s < lost_timeout_s, got {keepalive_s:g} s and {lost_timeout_s:g} s"
+            )
         self.hub = hub
         self.session_factory = session_factory
         self.clock = clock
         self.keepalive_s = keepalive_s
         self.lost_timeout_s = lost_timeout_s
+        self.watchdog_period_s = min(WATCHDOG_PERIOD_S, lost_timeout_s / WATCHDOG_CHECKS_PER_TIMEOUT)
+        """How often the watchdog thread calls ``check``, in s."""
         self.monotonic = monotonic
         self._lock = threading.Lock()
         self._records: dict[int, _Record] = {}
@@ -222,7 +233,7 @@ class LinkSupervisor:
             self._thread.start()
 
     def _watch(self) -> None:
-        while not self._stop.wait(WATCHDOG_PERIOD_S):
+        while not self._stop.wait(self.watchdog_period_s):
             try:
                 self.check()
             except Exception:

@@ -25,7 +25,7 @@ from device_bridge.server_link import ServerLink
 from orthosis_sim import RealtimeRunner, SimulatedDevice
 from server.core.config import Settings
 from server.db.models import CommandKind, CommandState, DeviceCommand, Role
-from server.device_link.supervisor import LinkState, LinkSupervisor
+from server.device_link.supervisor import LinkState
 from server.main import create_app
 from server.services.accounts import create_user
 from tests.server.server_helpers import API, PASSWORD, PATIENT
@@ -51,14 +51,7 @@ class Served:
 @pytest.fixture
 def served(tmp_path: Path) -> Iterator[Served]:
     """The app under uvicorn on 127.0.0.1, an ephemeral port, in a thread; a 1 s link-lost timeout."""
-    app = create_app(Settings(data_dir=tmp_path))
-    app.state.device_links = LinkSupervisor(
-        app.state.hub,
-        app.state.session_factory,
-        app.state.clock,
-        keepalive_s=0.3,
-        lost_timeout_s=LOST_TIMEOUT_S,
-    )
+    app = create_app(Settings(data_dir=tmp_path, link_keepalive_s=0.3, link_lost_timeout_s=LOST_TIMEOUT_S))
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
