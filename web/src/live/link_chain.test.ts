@@ -1,0 +1,65 @@
+import { describe, expect, it } from "vitest";
+import { browserLink, deviceLink, reconnectDelayMs, serverLink, STALE_AFTER_MS, staleness } from "./link_chain";
+
+const operational = [
+  { bus: "right", node: 1, state: "operational" },
+  { bus: "left", node: 1, state: "operational" },
+];
+
+describe("link chain", () => {
+  it("browser ↔ server follows the socket", () => {
+    expect(browserLink("open", null).state).toBe("open");
+    expect(browserLink("connecting", null).kind).toBe("warn");
+    expect(browserLink("closed", 2.2)).toEqual({ state: "closed", kind: "bad", text: "disconnected, retrying in 3 s" });
+  });
+
+  it("server ↔ bridge is unknown without a socket, else the server's link state", () => {
+    expect(serverLink("closed", "connected").state).toBe("unknown");
+    expect(serverLink("open", "connected").kind).toBe("ok");
+    expect(serverLink("open", "lost")).toMatchObject({ state: "lost", kind: "bad" });
+    expect(serverLink("open", null).state).toBe("unknown");
+  });
+
+  it("bridge ↔ device from the nodes' heartbeat states in the bridge's status", () => {
+    const linked = serverLink("open", "connected");
+    expect(deviceLink(linked, operational, 500)).toMatchObject({ state: "operational", kind: "ok" });
+    expect(deviceLink(linked, [...operational, { bus: "left", node: 3, state: "lost" }], 500)).toMatchObject({
+      state: "lost",
+      kind: "bad",
+      text: "heartbeat lost: left node 3",
+    });
+    expect(deviceLink(linked, [{ bus: "right", node: 2, state: "pre-operational" }], 500).state).toBe("degraded");
+    expect(deviceLink(linked, operational, 10_000).state).toBe("unknown");
+    expect(deviceLink(linked, null, null).state).toBe("unknown");
+    expect(deviceLink(serverLink("open", "lost"), operational, 100).state).toBe("unknown");
+  });
+});
+
+describe("staleness", () => {
+  const fresh = { nowMs: 10_000, ws: "open" as const, lastMessageMs: 9_900, lastTelemetryMs: 9_950, link: "connected" };
+
+  it("is fresh while messages and telemetry arrive and the device is linked", () => {
+    expect(staleness(fresh)).toEqual({ stale: false, reason: "" });
+  });
+
+  it("goes stale 3 s after the last message, not before", () => {
+    expect(staleness({ ...fresh, lastMessageMs: 10_000 - STALE_AFTER_MS, lastTelemetryMs: 10_000 - STALE_AFTER_MS }).stale).toBe(false);
+    expect(staleness({ ...fresh, lastMessageMs: 10_000 - STALE_AFTER_MS - 1 }).stale).toBe(true);
+  });
+
+  it("is stale when the socket is down, the device link is not connected, or telemetry stopped while heartbeats go on", () => {
+    expect(staleness({ ...fresh, ws: "closed" }).reason).toBe("Not connected to the server");
+    expect(staleness({ ...fresh, link: "lost" }).reason).toBe("The device is not linked");
+    expect(staleness({ ...fresh, lastTelemetryMs: 5_000 }).reason).toMatch(/No data from the device for over 3 s/);
+    expect(staleness({ ...fresh, lastTelemetryMs: null }).stale).toBe(true);
+    expect(staleness({ ...fresh, lastMessageMs: null }).stale).toBe(true);
+  });
+});
+
+describe("reconnectDelayMs", () => {
+  it("doubles from 0.5 s up to 10 s, with bounded jitter", () => {
+    expect([0, 1, 2, 3, 4, 5, 9].map((a) => reconnectDelayMs(a))).toEqual([500, 1000, 2000, 4000, 8000, 10000, 10000]);
+    expect(reconnectDelayMs(1, 0.5)).toBe(1100);
+    expect(reconnectDelayMs(1, 7)).toBe(1200);
+  });
+});

@@ -1,0 +1,108 @@
+/**
+ * The link chain browser ↔ server ↔ bridge ↔ device, and when the live view is stale.
+ *
+ * - browser ↔ server: the live WebSocket's state (this page's socket).
+ * - server ↔ bridge: the device link's state the server reports (`hello`/`heartbeat` `link`, `link` events).
+ * - bridge ↔ device: the bridge's `status` (about once a second): every CANopen node operational, or not.
+ *
+ * All pure: the page feeds in what it saw and when (ms, `performance.now()`), and shows what comes out.
+ */
+
+/** No message for this long (ms) marks the view stale; the server sends a heartbeat every second. */
+export const STALE_AFTER_MS = 3000;
+/** The bridge sends a status every second; older than this (ms) the device end is unknown. */
+export const STATUS_STALE_MS = 3500;
+
+export type WsState = "connecting" | "open" | "closed";
+export type Kind = "ok" | "warn" | "bad";
+
+export interface LinkView {
+  /** The `data-state` word. */
+  state: string;
+  kind: Kind;
+  /** Plain words for the therapist. */
+  text: string;
+}
+
+export function browserLink(ws: WsState, retryInS: number | null): LinkView {
+  if (ws === "open") return { state: "open", kind: "ok", text: "connected" };
+  if (ws === "connecting") return { state: "connecting", kind: "warn", text: "connecting…" };
+  const text = retryInS === null ? "disconnected" : `disconnected, retrying in ${Math.max(0, Math.ceil(retryInS))} s`;
+  return { state: "closed", kind: "bad", text };
+}
+
+/** `link` is the server's `LinkState` value (connected/disconnected/lost) or null (never linked). */
+export function serverLink(ws: WsState, link: string | null | undefined): LinkView {
+  if (ws !== "open") return { state: "unknown", kind: "warn", text: "unknown (no connection to the server)" };
+  if (link === "connected") return { state: "connected", kind: "ok", text: "bridge linked" };
+  if (link === "lost") return { state: "lost", kind: "bad", text: "bridge link lost" };
+  if (link === "disconnected") return { state: "disconnected", kind: "bad", text: "bridge disconnected" };
+  if (link === null || link === undefined) return { state: "unknown", kind: "warn", text: "bridge never linked" };
+  return { state: link, kind: "warn", text: `bridge ${link}` };
+}
+
+export interface NodeState {
+  bus: string;
+  node: number;
+  state: string;
+}
+
+/**
+ * The bridge ↔ device end from the bridge's latest status (its nodes' heartbeat states) and its age (ms;
+ * null: no status seen yet).
+ */
+export function deviceLink(
+  server: LinkView,
+  nodes: readonly NodeState[] | null,
+  statusAgeMs: number | null,
+): LinkView {
+  if (server.state !== "connected") return { state: "unknown", kind: "warn", text: "unknown (bridge not linked)" };
+  if (nodes === null || statusAgeMs === null) return { state: "unknown", kind: "warn", text: "waiting for the bridge's status" };
+  if (statusAgeMs > STATUS_STALE_MS) return { state: "unknown", kind: "warn", text: "no status from the bridge" };
+  if (nodes.length === 0) return { state: "unknown", kind: "warn", text: "no CAN nodes reported" };
+  const lost = nodes.filter((n) => n.state === "lost");
+  if (lost.length > 0) {
+    return { state: "lost", kind: "bad", text: `heartbeat lost: ${lost.map((n) => `${n.bus} node ${n.node}`).join(", ")}` };
+  }
+  const other = nodes.filter((n) => n.state !== "operational");
+  if (other.length > 0) {
+    return { state: "degraded", kind: "warn", text: `${other.map((n) => `${n.bus} node ${n.node} ${n.state}`).join(", ")}` };
+  }
+  return { state: "operational", kind: "ok", text: `${nodes.length} CAN nodes operational` };
+}
+
+export interface StaleInput {
+  nowMs: number;
+  ws: WsState;
+  /** When the last message of any kind arrived (null: none yet). */
+  lastMessageMs: number | null;
+  /** When the last telemetry frame arrived (null: none yet). */
+  lastTelemetryMs: number | null;
+  /** The server ↔ bridge link state word. */
+  link: string | null | undefined;
+}
+
+export interface Staleness {
+  stale: boolean;
+  reason: string;
+}
+
+/** Whether the charts show stale data, and why (the first reason that applies). */
+export function staleness(input: StaleInput, afterMs: number = STALE_AFTER_MS): Staleness {
+  if (input.ws !== "open") return { stale: true, reason: "Not connected to the server" };
+  if (input.lastMessageMs === null || input.nowMs - input.lastMessageMs > afterMs) {
+    return { stale: true, reason: `Nothing from the server for over ${afterMs / 1000} s` };
+  }
+  if (input.link !== "connected") return { stale: true, reason: "The device is not linked" };
+  if (input.lastTelemetryMs === null) return { stale: true, reason: "No data from the device yet" };
+  if (input.nowMs - input.lastTelemetryMs > afterMs) {
+    return { stale: true, reason: `No data from the device for over ${afterMs / 1000} s` };
+  }
+  return { stale: false, reason: "" };
+}
+
+/** Reconnect backoff: 0.5 s doubling to 10 s; `random` in [0, 1) adds up to 20 % jitter. */
+export function reconnectDelayMs(attempt: number, random: number = 0): number {
+  const base = Math.min(10_000, 500 * 2 ** Math.max(0, Math.min(attempt, 10)));
+  return Math.round(base * (1 + 0.2 * Math.min(Math.max(random, 0), 1)));
+}
