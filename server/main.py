@@ -16,6 +16,7 @@ from server.api.routes import (
     alarms,
     audit,
     auth,
+    design,
     devices,
     live,
     patients,
@@ -57,6 +58,7 @@ def api_router() -> APIRouter:
         recordings,
         reports,
         viewer3d,
+        design,
     ):
         router.include_router(module.router)
     return router

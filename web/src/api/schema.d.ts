@@ -124,6 +124,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/design/pulley-ratio": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Read Pulley Ratio Design
+         * @description J(γa, γb) on an 80 × 80 grid, J* and its optimal region, the tie-broken choice and the loads of
+         *     the chosen, built (1.86, 0.64) and paper (1.88, 0.67) ratios (any logged-in role).
+         */
+        get: operations["read_pulley_ratio_design_api_v1_design_pulley_ratio_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/devices": {
         parameters: {
             query?: never;
@@ -778,6 +799,27 @@ export interface components {
          */
         CommandState: "PENDING" | "ACKED";
         /**
+         * CostLandscapePublic
+         * @description J over a rectangular grid of ratios (paper Fig. 5), rounded for display.
+         */
+        CostLandscapePublic: {
+            /**
+             * Gamma A
+             * @description Grid values of γa, ascending (Na).
+             */
+            gamma_a: number[];
+            /**
+             * Gamma B
+             * @description Grid values of γb, ascending (Nb).
+             */
+            gamma_b: number[];
+            /**
+             * J
+             * @description J at (γa[i], γb[k]) as j[i][k], shape Na × Nb.
+             */
+            j: number[][];
+        };
+        /**
          * DeviceAlarmCreate
          * @description An alarm the device reports (e.g. a CANopen EMCY).
          */
@@ -1014,6 +1056,48 @@ export interface components {
             username: string;
         };
         /**
+         * OptimalRegionPublic
+         * @description Bounding box of the ratio pairs whose J is within ``tolerance`` of J*.
+         */
+        OptimalRegionPublic: {
+            /**
+             * At Scan Edge
+             * @description The region reaches the edge of the scanned γ range.
+             */
+            at_scan_edge: boolean;
+            /**
+             * Gamma A
+             * @description (low, high) of γa.
+             */
+            gamma_a: [
+                number,
+                number
+            ];
+            /**
+             * Gamma B
+             * @description (low, high) of γb.
+             */
+            gamma_b: [
+                number,
+                number
+            ];
+            /**
+             * Grid Step
+             * @description Resolution of the bounds (ratio units).
+             */
+            grid_step: number;
+            /**
+             * N Points
+             * @description Refined grid points inside the region.
+             */
+            n_points: number;
+            /**
+             * Tolerance
+             * @description J tolerance defining the region (dimensionless).
+             */
+            tolerance: number;
+        };
+        /**
          * PareticSide
          * @description The side weakened by the stroke.
          * @enum {string}
@@ -1144,6 +1228,127 @@ export interface components {
             count: number;
             /** Data */
             data: components["schemas"]["PatientPublic"][];
+        };
+        /**
+         * PulleyLoadPublic
+         * @description Peak load of one driving pulley over the design stride.
+         */
+        PulleyLoadPublic: {
+            /**
+             * Nu Max
+             * @description max_t ‖ν‖∞: the larger normalised peak (1 = at a limit).
+             */
+            nu_max: number;
+            /**
+             * Peak Speed Rad S
+             * @description max_t |q̇| in rad/s.
+             */
+            peak_speed_rad_s: number;
+            /**
+             * Peak Torque Nm
+             * @description max_t |τ| in N·m.
+             */
+            peak_torque_nm: number;
+        };
+        /**
+         * PulleyRatioDesignPublic
+         * @description The pulley-ratio optimiser's answer for one set of limits and one design load.
+         */
+        PulleyRatioDesignPublic: {
+            /** @description Where J* was found (polished). */
+            argmin: components["schemas"]["RatioPoint"];
+            /**
+             * Assist Fraction
+             * @description Assisted share of the moments used, 0-1.
+             */
+            assist_fraction: number;
+            /**
+             * Body Mass Kg
+             * @description Design user's body mass used, kg.
+             */
+            body_mass_kg: number;
+            /** @description The built device's ratios (1.86, 0.64). */
+            built: components["schemas"]["RatioEvaluationPublic"];
+            /** @description The pair the stated tie-break picks. */
+            chosen: components["schemas"]["RatioEvaluationPublic"];
+            /**
+             * J Floor
+             * @description max|τ_h| / τ_lim: a lower bound no ratios can beat.
+             */
+            j_floor: number;
+            /**
+             * J Min
+             * @description J*, the lowest cost found (dimensionless).
+             */
+            j_min: number;
+            landscape: components["schemas"]["CostLandscapePublic"];
+            optimal_region: components["schemas"]["OptimalRegionPublic"];
+            /** @description The paper's optimum (1.88, 0.67). */
+            paper: components["schemas"]["RatioEvaluationPublic"];
+            /**
+             * Qdot Lim Rad S
+             * @description q̇_lim used, rad/s.
+             */
+            qdot_lim_rad_s: number;
+            /**
+             * Tau Lim Nm
+             * @description τ_lim used, N·m.
+             */
+            tau_lim_nm: number;
+            /**
+             * Tie Break
+             * @description How one pair is chosen from the optimal region.
+             */
+            tie_break: string;
+        };
+        /**
+         * RatioEvaluationPublic
+         * @description The actuator loads one pair of ratios gives.
+         */
+        RatioEvaluationPublic: {
+            /**
+             * Gamma A
+             * @description γa (dimensionless).
+             */
+            gamma_a: number;
+            /**
+             * Gamma B
+             * @description γb (dimensionless).
+             */
+            gamma_b: number;
+            /**
+             * In Optimal Region
+             * @description The pair lies inside the optimal region's bounding box.
+             */
+            in_optimal_region: boolean;
+            /**
+             * J
+             * @description J = ‖ν_a‖∞^max + ‖ν_b‖∞^max (Eq. 8, dimensionless).
+             */
+            j: number;
+            pulley_a: components["schemas"]["PulleyLoadPublic"];
+            pulley_b: components["schemas"]["PulleyLoadPublic"];
+            /**
+             * Within Limits
+             * @description Both pulleys stay within τ_lim and q̇_lim (ν_max ≤ 1).
+             */
+            within_limits: boolean;
+        };
+        /**
+         * RatioPoint
+         * @description A pair of pulley ratios.
+         */
+        RatioPoint: {
+            /**
+             * Gamma A
+             * @description γa = r_A / r_C (dimensionless).
+             */
+            gamma_a: number;
+            /**
+             * Gamma B
+             * @description γb = r_B / r_C (dimensionless).
+             */
+            gamma_b: number;
         };
         /**
          * Role
@@ -1843,6 +2048,89 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content?: never;
+            };
+            /** @description Malformed request body (not decodable) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Not authenticated */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Role not allowed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Conflict with the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description A field outside its bound */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ValidationErrorPublic"];
+                };
+            };
+        };
+    };
+    read_pulley_ratio_design_api_v1_design_pulley_ratio_get: {
+        parameters: {
+            query?: {
+                /** @description τ_lim: torque limit of one driving pulley in N·m. */
+                tau_lim_nm?: number;
+                /** @description q̇_lim: speed limit of one driving pulley in rad/s. */
+                qdot_lim_rad_s?: number;
+                /** @description Body mass of the design user in kg (Winter's moments are scaled to it). */
+                body_mass_kg?: number;
+                /** @description Share of the joint moments the device provides, 0.1-1. */
+                assist_fraction?: number;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["PulleyRatioDesignPublic"];
+                };
             };
             /** @description Malformed request body (not decodable) */
             400: {
