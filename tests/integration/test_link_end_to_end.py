@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import numpy as np
+import numpy.typing as npt
 import pytest
 import uvicorn
 from fastapi import FastAPI
@@ -21,6 +23,7 @@ from websockets.sync.client import connect
 
 from cowalk.simulator.orthosis import SimulationConfig
 from device_bridge.bridge import Bridge
+from device_bridge.decoder import SAMPLE_COLUMNS, SAMPLE_INDEX
 from device_bridge.server_link import ServerLink
 from orthosis_sim import RealtimeRunner, SimulatedDevice
 from server.core.config import Settings
@@ -29,6 +32,14 @@ from server.device_link.supervisor import LinkState
 from server.main import create_app
 from server.services.accounts import create_user
 from tests.server.server_helpers import API, PASSWORD, PATIENT
+from tests.server.test_server_recording_support import (
+    GROUP_TOPICS,
+    assert_samples_match,
+    expected_sample_counts,
+    heel_strike_count,
+    node_check,
+    read_messages,
+)
 
 LOST_TIMEOUT_S = 1.0
 
@@ -215,3 +226,108 @@ def test_without_a_server_samples_are_dropped_and_a_command_queued_meanwhile_exp
         finally:
             bridge.stop()
             bridge.close()
+
+
+class DrainLog:
+    """Wraps ``Bridge.drain`` and keeps, in order, every row the link took from the bridge (sent or dropped).
+
+    The link drains for two reasons: to send a batch, or to drop rows while it has no server (and once
+    more, right after the handshake, to start the stream fresh). Since the link sends every row it drains
+    once connected, and the test lets it drain to empty before closing it, the rows it sent are the last
+    ``LinkStats.samples_sent`` rows taken; the rest is what it counted as dropped.
+    """
+
+    def __init__(self, bridge: Bridge) -> None:
+        self._drain = bridge.drain
+        self._lock = threading.Lock()
+        self._rows: list[npt.NDArray[np.float64]] = []
+        self.rows_taken = 0
+        self.empty_drains = 0
+        bridge.drain = self  # type: ignore[method-assign]
+
+    def __call__(self, max_rows: int) -> tuple[npt.NDArray[np.float64], int]:
+        rows, n = self._drain(max_rows)
+        with self._lock:
+            self._rows.append(rows[:n].copy())
+            self.rows_taken += n
+            if n == 0:
+                self.empty_drains += 1
+        return rows, n
+
+    def taken(self) -> npt.NDArray[np.float64]:
+        """Every row drained so far, in order."""
+        with self._lock:
+            return np.concatenate(self._rows) if self._rows else np.empty((0, len(SAMPLE_COLUMNS)))
+
+
+CYCLES_AFTER_START = 6_000
+"""Lock-step control cycles (6 s of device time) run once START is applied."""
+PACING_ROWS = 2_000
+"""The test cycles ahead of the link by at most this many samples (the bridge keeps 8192)."""
+
+
+def test_the_exported_recording_holds_exactly_the_samples_the_bridge_sent_in_both_readers(
+    served: Served, device: SimulatedDevice, tmp_path: Path
+) -> None:
+    spec = "virtual:" + device.channel_of("right").removesuffix("-right")
+    with httpx.Client(base_url=f"http://{served.base_url}", timeout=10.0) as http:
+        therapist, token, session_id = _prepare(served, http)  # RUNNING: the recording has started
+        bridge = Bridge.open(spec, clock=lambda: device.cycle_count / 1000.0)  # lock-step: device time
+        drains = DrainLog(bridge)
+        link = ServerLink(bridge, f"ws://{served.base_url}{API}/devices/link", token, serial="CW2-0001")
+        link.start()
+        try:
+
+            def step(cycles: int) -> None:
+                for _ in range(cycles):
+                    device.cycle()
+                    bridge.poll()
+
+            def paced(cycles: int) -> None:
+                for _ in range(cycles // 100):
+                    step(100)
+                    assert _until(lambda: device.cycle_count - drains.rows_taken < PACING_ROWS, 10.0)
+
+            # START's SDO writes are answered by the device as it cycles.
+            deadline = time.monotonic() + 20.0
+            while _applied(http, therapist, session_id) is None:
+                assert time.monotonic() < deadline, "START was not applied"
+                paced(200)
+            assert link.stats.connects == 1
+            paced(CYCLES_AFTER_START)
+            # The device stops cycling: let the link send the rest, then leave it one empty drain more.
+            empty = drains.empty_drains
+            assert _until(lambda: drains.empty_drains > empty + 1, 10.0)
+            counters = served.app.state.device_links.counters(link.stats.device_id)
+            assert _until(lambda: counters.samples == link.stats.samples_sent, 10.0)
+        finally:
+            link.close()
+            bridge.close()
+        stats = link.stats
+        taken = drains.taken()
+        assert (stats.connects, stats.server_errors, bridge.status().overrun_rows) == (1, 0, 0)
+        assert len(taken) == stats.samples_sent + stats.samples_dropped
+        sent = taken[len(taken) - stats.samples_sent :]
+        assert stats.samples_sent > CYCLES_AFTER_START
+        assert np.all(np.diff(sent[:, SAMPLE_INDEX["cycle"]]) == 1)  # one contiguous run
+        received = (counters.batches, counters.sequence_gaps, counters.decode_errors)
+        assert received == (stats.batches_sent, 0, 0)
+
+        assert http.post(f"{API}/sessions/{session_id}/stop", headers=therapist).status_code == 200
+        exported = http.get(f"{API}/sessions/{session_id}/export", headers=therapist)
+        assert exported.status_code == 200, exported.text
+        path = tmp_path / "export.mcap"
+        path.write_bytes(exported.content)
+
+    n = stats.samples_sent
+    expected = expected_sample_counts(n, {"/gait_events": heel_strike_count(sent, SAMPLE_COLUMNS)})
+    topics = read_messages(path)
+    got = {topic: len(messages) for topic, messages in topics.items() if topic in expected}
+    assert got == expected
+    assert_samples_match(topics, sent, SAMPLE_COLUMNS)  # every value, within half its quantum
+
+    independent = node_check(path)
+    assert independent["complete"] and not independent["truncated"] and independent["json_errors"] == 0
+    assert {topic: independent["message_counts"][topic] for topic in expected} == expected
+    assert independent["samples"] == dict.fromkeys(GROUP_TOPICS, n)
+    assert {"session", "recording"} <= set(independent["metadata"])
