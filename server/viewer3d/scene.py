@@ -4,7 +4,8 @@ Viser's own server has no login and no Origin check, so it binds 127.0.0.1 only;
 the API's proxy (``server.viewer3d.proxy``). The scene follows one device: a hub subscriber whose
 ``on_samples`` keeps only the newest sample (it runs on the device link's thread and must return at once),
 and a worker thread that pushes the poses at most ``UPDATE_RATE_HZ``. ``replay`` animates a recorded
-``SampleBlock`` at its recorded pace instead (live samples are ignored meanwhile).
+``SampleBlock`` at its recorded pace instead (live samples are ignored meanwhile); ``Viewer3D.replay``
+does so with a session's recording (``server.viewer3d.recorded``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -31,6 +33,7 @@ from server.viewer3d.poses import (
     SegmentLengths,
     orthosis_poses,
 )
+from server.viewer3d.recorded import RecordedMotion
 
 logger = logging.getLogger(__name__)
 
@@ -258,24 +261,35 @@ class OrthosisScene:
                 self._unsubscribe = self._hub.subscribe(self._live, device_id)
         logger.info("3D viewer follows device %s", device_id)
 
-    def replay(self, samples: SampleBlock, speed: float = 1.0) -> threading.Event:
-        """Animates recorded samples at their recorded pace (``time_s``, else 1 kHz), ignoring live ones.
+    def replay(
+        self, samples: SampleBlock, speed: float = 1.0, *, offsets_s: FloatArray | None = None
+    ) -> threading.Event:
+        """Animates recorded samples at their recorded pace, ignoring live ones meanwhile.
 
         Args:
             samples: the recording (any layout with the telemetry's column names).
             speed: playback speed factor (1.0: real time).
+            offsets_s: when each sample is shown, s from the first (non-decreasing, one per row); None:
+                from the ``time_s`` column, else at 1 kHz.
 
         Returns:
             An event set when the replay has shown its last sample (or was replaced or stopped).
 
         Raises:
-            ValueError: no samples, or a speed that is not positive.
+            ValueError: no samples, a speed that is not positive, or offsets that do not fit the rows.
         """
         if speed <= 0.0:
             raise ValueError(f"replay speed must be positive, not {speed}")
         if len(samples.rows) == 0:
             raise ValueError("nothing to replay: the recording has no samples")
-        if "time_s" in samples.index:
+        if offsets_s is not None:
+            given = np.asarray(offsets_s, dtype=np.float64)
+            if given.shape != (len(samples.rows),) or not np.all(np.isfinite(given)):
+                raise ValueError(f"expected {len(samples.rows)} finite offsets, got shape {given.shape}")
+            if np.any(np.diff(given) < 0.0):
+                raise ValueError("replay offsets must not decrease")
+            offsets = (given - given[0]) / speed
+        elif "time_s" in samples.index:
             times = samples.column("time_s")
             offsets = (times - times[0]) / speed
         else:
@@ -345,6 +359,23 @@ class OrthosisScene:
         logger.info("3D viewer scene on port %s stopped", self.port)
 
 
+@dataclass(frozen=True)
+class SessionReplay:
+    """A recorded session the scene replays (or replayed).
+
+    Attributes:
+        session_id: the session.
+        frames: samples shown, in order.
+        duration_s: from the first to the last, s.
+        done: set once the last sample was shown (or the replay was replaced or the scene stopped).
+    """
+
+    session_id: int
+    frames: int
+    duration_s: float
+    done: threading.Event
+
+
 class Viewer3D:
     """The app's single scene, started on first use (``scene()``) and stopped by ``close``.
 
@@ -357,6 +388,7 @@ class Viewer3D:
         self._lock = threading.Lock()
         self._scene: OrthosisScene | None = None
         self._followed: tuple[int, int] | None = None
+        self._replay: SessionReplay | None = None
 
     @property
     def followed(self) -> tuple[int, int] | None:
@@ -384,9 +416,33 @@ class Viewer3D:
             if self._scene is not None:
                 self._scene.follow(device_id)
 
+    @property
+    def replaying(self) -> SessionReplay | None:
+        """The latest replay asked for (check ``done`` to see whether it still runs)."""
+        return self._replay
+
+    def replay(self, session_id: int, motion: RecordedMotion) -> SessionReplay:
+        """Replays a session's recorded motion at its recorded pace, starting the scene if needed.
+
+        Blocking (it may start Viser): call it from a worker thread in async code. Live samples of the
+        followed device are ignored until the replay ends; a newer replay replaces this one.
+        """
+        scene = self.scene()
+        done = scene.replay(motion.samples, offsets_s=motion.offsets_s)
+        replay = SessionReplay(session_id, motion.frames, motion.duration_s, done)
+        with self._lock:
+            self._replay = replay
+        logger.info(
+            "3D viewer replays session %s: %s frames, %.1f s", session_id, replay.frames, replay.duration_s
+        )
+        return replay
+
     def close(self) -> None:
-        """Stops the scene if it was started."""
+        """Stops the scene if it was started (a replay running ends)."""
         with self._lock:
             scene, self._scene = self._scene, None
         if scene is not None:
             scene.close()
+        replay = self._replay
+        if replay is not None:
+            replay.done.set()

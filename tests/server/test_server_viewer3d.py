@@ -5,11 +5,13 @@ No mocks: real Viser servers on 127.0.0.1 (every one stopped), the real app thro
 
 from __future__ import annotations
 
+import io
 import math
 import re
 import socket
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import httpx
 import msgspec
@@ -21,9 +23,14 @@ from starlette.websockets import WebSocketDisconnect
 from cowalk.simulator.orthosis import SimulatedOrthosis
 from cowalk.simulator.telemetry import COLUMNS
 from server.live.hub import SampleBlock, TelemetryHub
+from server.recording.channels import REVIEW_DECIMATION, column_quantum
+from server.recording.errors import UnreadableRecordingError
+from server.recording.recorder import SessionInfo, SessionRecorder
 from server.viewer3d.poses import ANKLE_HEIGHT_M, HIP_HALF_WIDTH_M
-from server.viewer3d.scene import UPDATE_RATE_HZ, OrthosisScene
+from server.viewer3d.recorded import NothingToReplayError, RecordedMotion, recorded_motion
+from server.viewer3d.scene import UPDATE_RATE_HZ, OrthosisScene, Viewer3D
 from tests.server.server_helpers import API, DeviceHandle, Headers, TestClient
+from tests.server.test_server_recording_support import blocks, publish, simulated_samples
 
 LENGTH_M = 0.4
 VIEWER = f"{API}/viewer3d"
@@ -58,22 +65,26 @@ def _wait_for_push(scene: OrthosisScene, pushes: int, timeout_s: float = 2.0) ->
 
 
 def _assert_pose_matches(scene: OrthosisScene, row: dict[str, float]) -> None:
+    _assert_pose_matches_within(scene, row, 1e-9)
+
+
+def _assert_pose_matches_within(scene: OrthosisScene, row: dict[str, float], tolerance: float) -> None:
     torso = row["torso_angle_rad"]
-    assert _pitch(scene.node("torso").wxyz) == pytest.approx(-torso, abs=1e-9)
+    assert _pitch(scene.node("torso").wxyz) == pytest.approx(-torso, abs=tolerance)
     for leg, side in (("right", -1.0), ("left", 1.0)):
         thigh = torso + row[f"{leg}_hip_angle_rad"]
         shank = thigh - row[f"{leg}_knee_angle_rad"]
         # A segment drawn at absolute angle phi (forward positive) turns by -phi about +y (x fwd, z up).
-        assert _pitch(scene.node(f"{leg}_thigh").wxyz) == pytest.approx(-thigh, abs=1e-9)
-        assert _pitch(scene.node(f"{leg}_shank").wxyz) == pytest.approx(-shank, abs=1e-9)
+        assert _pitch(scene.node(f"{leg}_thigh").wxyz) == pytest.approx(-thigh, abs=tolerance)
+        assert _pitch(scene.node(f"{leg}_shank").wxyz) == pytest.approx(-shank, abs=tolerance)
         hip = np.asarray(scene.node(f"{leg}_thigh").position)
         knee = np.asarray(scene.node(f"{leg}_shank").position)
         assert hip[1] == pytest.approx(side * HIP_HALF_WIDTH_M)
         expected_knee = hip + LENGTH_M * np.array([math.sin(thigh), 0.0, -math.cos(thigh)])
-        np.testing.assert_allclose(knee, expected_knee, atol=1e-9)
-        assert _pitch(scene.node(f"{leg}_pulley_c").wxyz) == pytest.approx(-shank, abs=1e-9)
+        np.testing.assert_allclose(knee, expected_knee, atol=tolerance)
+        assert _pitch(scene.node(f"{leg}_pulley_c").wxyz) == pytest.approx(-shank, abs=tolerance)
         pulley_a = torso + row[f"{leg}_pulley_a_angle_rad"]
-        assert _pitch(scene.node(f"{leg}_pulley_a").wxyz) == pytest.approx(-pulley_a, abs=1e-9)
+        assert _pitch(scene.node(f"{leg}_pulley_a").wxyz) == pytest.approx(-pulley_a, abs=tolerance)
 
 
 def _row(block: SampleBlock, i: int = -1) -> dict[str, float]:
@@ -209,3 +220,135 @@ def test_follow_selects_the_sessions_device(
     assert app.state.viewer3d.started is None  # following alone does not start Viser
     assert client.get(f"{VIEWER}/", headers=viewer_headers).status_code == 200
     assert app.state.viewer3d.started.device_id == device.id
+
+
+# --- replaying a recorded session -------------------------------------------------------------------
+
+REPLAY_SAMPLES = 2_000
+"""2 s at 1 kHz: 100 review samples, 1.98 s from the first to the last."""
+
+
+def _record(path: Path, rows: np.ndarray) -> None:
+    recorder = SessionRecorder(path.open("wb"), SessionInfo(1, 1, "P-1", "CW2-1"), fsync=False)
+    recorder.start()
+    for block in blocks(rows, 100):
+        recorder.on_samples(1, block)
+    recorder.close()
+
+
+def _assert_review_rows(motion: RecordedMotion, rows: np.ndarray) -> None:
+    """Each replayed row is the recorded 20th sample, every column within half its recorded quantum."""
+    picked = rows[::REVIEW_DECIMATION][: motion.frames]
+    assert set(motion.samples.columns) == set(COLUMNS)
+    for name in COLUMNS:
+        replayed = motion.samples.column(name)
+        expected = picked[:, COLUMNS.index(name)]
+        assert np.allclose(replayed, expected, rtol=0.0, atol=0.5 * column_quantum(name) + 1e-12), name
+
+
+def test_a_recordings_motion_is_its_50_hz_review_samples_on_the_recorded_clock(tmp_path: Path) -> None:
+    rows = simulated_samples(REPLAY_SAMPLES)
+    _record(tmp_path / "s.mcap", rows)
+    with (tmp_path / "s.mcap").open("rb") as stream:
+        motion = recorded_motion(stream)
+    assert motion.frames == REPLAY_SAMPLES // REVIEW_DECIMATION == 100
+    _assert_review_rows(motion, rows)
+    np.testing.assert_allclose(motion.offsets_s, np.arange(100) * 0.02, atol=1e-9)
+    assert motion.duration_s == pytest.approx(1.98)
+
+
+def test_a_recording_cut_short_replays_what_it_holds(tmp_path: Path) -> None:
+    rows = simulated_samples(REPLAY_SAMPLES)
+    path = tmp_path / "s.mcap"
+    _record(path, rows)
+    data = path.read_bytes()
+    with io.BytesIO(data[: int(len(data) * 0.6)]) as cut:  # no footer, the last chunk cut
+        motion = recorded_motion(cut)
+    assert 0 < motion.frames < 100
+    _assert_review_rows(motion, rows)
+
+
+def test_a_recording_without_samples_or_not_mcap_is_refused_with_its_reason(tmp_path: Path) -> None:
+    _record(tmp_path / "empty.mcap", simulated_samples(REPLAY_SAMPLES)[:0])
+    with (tmp_path / "empty.mcap").open("rb") as stream, pytest.raises(NothingToReplayError):
+        recorded_motion(stream)
+    with pytest.raises(UnreadableRecordingError, match="cannot be read"):
+        recorded_motion(io.BytesIO(b"this is not an MCAP file at all"))
+
+
+def _replay(client: TestClient, headers: Headers, session_id: int) -> httpx.Response:
+    return client.post(f"{VIEWER}/replay", json={"session_id": session_id}, headers=headers)
+
+
+def test_replay_plays_a_stopped_sessions_recording_at_its_pace_and_refuses_while_it_runs(
+    client: TestClient,
+    app: FastAPI,
+    viewer_headers: Headers,
+    therapist_headers: Headers,
+    device: DeviceHandle,
+    running_session_id: int,
+) -> None:
+    rows = simulated_samples(REPLAY_SAMPLES)
+    publish(app.state.hub, device.id, rows)
+    assert app.state.recordings.wait_idle(running_session_id)
+    running = _replay(client, viewer_headers, running_session_id)
+    assert running.status_code == 409 and "RUNNING" in running.text
+    paused = client.post(f"{API}/sessions/{running_session_id}/pause", headers=therapist_headers)
+    assert paused.status_code == 200, paused.text
+    assert _replay(client, viewer_headers, running_session_id).status_code == 409  # still recorded
+    assert app.state.viewer3d.started is None  # nothing was started for a refused replay
+
+    stopped = client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers)
+    assert stopped.status_code == 200
+    start = time.monotonic()
+    answered = _replay(client, viewer_headers, running_session_id)
+    assert answered.status_code == 200, answered.text
+    assert answered.json() == {"session_id": running_session_id, "frames": 100, "duration_s": 1.98}
+    replay = app.state.viewer3d.replaying
+    assert replay is not None and replay.session_id == running_session_id
+    assert replay.done.wait(timeout=replay.duration_s + 30.0)
+    assert time.monotonic() - start >= replay.duration_s  # paced by the recording, not pushed at once
+    viewer: Viewer3D = app.state.viewer3d
+    scene = viewer.started
+    assert scene is not None
+    _wait_for_push(scene, scene.pushes - 1)
+    last = rows[(100 - 1) * REVIEW_DECIMATION]
+    assert abs(last[COLUMNS.index("right_knee_angle_rad")]) > 0.01  # a pose the still scene does not show
+    _assert_pose_matches_within(scene, dict(zip(COLUMNS, last.tolist(), strict=True)), 1e-5)
+
+
+def test_replay_needs_a_login_the_same_origin_and_a_recording(
+    client: TestClient, viewer_headers: Headers, session_id: int
+) -> None:
+    assert client.post(f"{VIEWER}/replay", json={"session_id": session_id}).status_code == 401
+    foreign = {**viewer_headers, "Origin": "https://evil.example"}
+    assert _replay(client, foreign, session_id).status_code == 403
+    assert _replay(client, viewer_headers, 999).status_code == 404
+    never_started = _replay(client, viewer_headers, session_id)  # CREATED: no recording
+    assert never_started.status_code == 404 and "recording" in never_started.text
+    bad = client.post(f"{VIEWER}/replay", json={"session_id": 0}, headers=viewer_headers)
+    assert bad.status_code == 422
+
+
+def test_replay_recovers_a_recording_cut_short_by_a_crash_first(
+    client: TestClient,
+    app: FastAPI,
+    viewer_headers: Headers,
+    therapist_headers: Headers,
+    device: DeviceHandle,
+    running_session_id: int,
+) -> None:
+    publish(app.state.hub, device.id, simulated_samples(REPLAY_SAMPLES))
+    assert (
+        client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers).status_code == 200
+    )
+    store = app.state.recordings.store
+    path = store.path_of(running_session_id)
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * 0.6)])  # as a killed server leaves it: no summary, no footer
+    assert not store.is_complete(running_session_id)
+    answered = _replay(client, viewer_headers, running_session_id)
+    assert answered.status_code == 200, answered.text
+    assert 0 < answered.json()["frames"] < 100
+    assert store.is_complete(running_session_id)  # recovered in place, as the export would
+    app.state.viewer3d.replaying.done.wait(timeout=30.0)

@@ -6,6 +6,8 @@
   refused before ``accept`` with 1008 for a foreign ``Origin`` or a missing/invalid login token, then
   relayed to the loopback Viser server (``server.viewer3d.proxy``).
 * ``POST /viewer3d/follow`` {session_id}: which session's device the scene follows (any logged-in role).
+* ``POST /viewer3d/replay`` {session_id}: the scene replays a finished session's recording at its recorded
+  pace (any logged-in role; 404 without a recording, 409 while the session runs or is still recorded).
 
 The scene (one per process, ``app.state.viewer3d``) starts on the first page or WebSocket request.
 """
@@ -22,12 +24,14 @@ from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import CurrentUser, SessionDep
-from server.db.models import TherapySession
-from server.errors import NotFoundError, PermissionDeniedError
+from server.db.models import SessionState, TherapySession
+from server.errors import ConflictError, NotFoundError, PermissionDeniedError
 from server.live.access import login_token, origin_allowed
+from server.recording.service import RecordingService
 from server.schemas.common import MAX_ID
 from server.viewer3d.access import logged_in_user
 from server.viewer3d.proxy import client_file, relay
+from server.viewer3d.recorded import recorded_motion
 from server.viewer3d.scene import Viewer3D
 
 logger = logging.getLogger(__name__)
@@ -50,6 +54,20 @@ class FollowPublic(BaseModel):
     device_id: int
 
 
+class ReplayRequest(BaseModel):
+    """Which session's recording the 3D view replays."""
+
+    session_id: int = Field(ge=1, le=MAX_ID)
+
+
+class ReplayPublic(BaseModel):
+    """The replay the 3D view started."""
+
+    session_id: int
+    frames: int = Field(description="Samples shown, from the recording's 50 Hz review channels.")
+    duration_s: float = Field(description="How long the replay runs at the recorded pace, s.")
+
+
 def _check_origin(request: Request) -> None:
     if not origin_allowed(request, request.app.state.settings.allowed_origins):
         raise PermissionDeniedError("origin not allowed")
@@ -65,6 +83,28 @@ def follow_session(body: FollowRequest, request: Request, _user: CurrentUser, db
     viewer: Viewer3D = request.app.state.viewer3d
     viewer.follow(session.id, session.device_id)
     return FollowPublic(session_id=session.id, device_id=session.device_id)
+
+
+@router.post("/replay", response_model=ReplayPublic)
+def replay_session(body: ReplayRequest, request: Request, _user: CurrentUser, db: SessionDep) -> ReplayPublic:
+    """Replays a session's recording in the 3D view at its recorded pace (any logged-in role).
+
+    404: unknown session or no recording; 409: the session is RUNNING (or PAUSED: still recorded), or its
+    recording holds no samples. A recording cut short by a crash is recovered first.
+    """
+    _check_origin(request)
+    session = db.get(TherapySession, body.session_id)
+    if session is None:
+        raise NotFoundError("session", body.session_id)
+    if session.state is SessionState.RUNNING:
+        raise ConflictError(f"session {session.id} is RUNNING: stop it to replay its recording")
+    recordings: RecordingService = request.app.state.recordings
+    stream, _size = recordings.open_export(session.id)
+    with stream:
+        motion = recorded_motion(stream)
+    viewer: Viewer3D = request.app.state.viewer3d
+    replay = viewer.replay(session.id, motion)
+    return ReplayPublic(session_id=session.id, frames=replay.frames, duration_s=round(replay.duration_s, 3))
 
 
 @router.get("", include_in_schema=False)

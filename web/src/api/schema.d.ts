@@ -675,6 +675,29 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/viewer3d/replay": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Replay Session
+         * @description Replays a session's recording in the 3D view at its recorded pace (any logged-in role).
+         *
+         *     404: unknown session or no recording; 409: the session is RUNNING (or PAUSED: still recorded), or its
+         *     recording holds no samples. A recording cut short by a crash is recovered first.
+         */
+        post: operations["replay_session_api_v1_viewer3d_replay_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
 }
 export type webhooks = Record<string, never>;
 export interface components {
@@ -1349,6 +1372,32 @@ export interface components {
              * @description γb = r_B / r_C (dimensionless).
              */
             gamma_b: number;
+        };
+        /**
+         * ReplayPublic
+         * @description The replay the 3D view started.
+         */
+        ReplayPublic: {
+            /**
+             * Duration S
+             * @description How long the replay runs at the recorded pace, s.
+             */
+            duration_s: number;
+            /**
+             * Frames
+             * @description Samples shown, from the recording's 50 Hz review channels.
+             */
+            frames: number;
+            /** Session Id */
+            session_id: number;
+        };
+        /**
+         * ReplayRequest
+         * @description Which session's recording the 3D view replays.
+         */
+        ReplayRequest: {
+            /** Session Id */
+            session_id: number;
         };
         /**
          * Role
@@ -4519,6 +4568,84 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["FollowPublic"];
+                };
+            };
+            /** @description Malformed request body (not decodable) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Not authenticated */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Role not allowed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Conflict with the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description A field outside its bound */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ValidationErrorPublic"];
+                };
+            };
+        };
+    };
+    replay_session_api_v1_viewer3d_replay_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ReplayRequest"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ReplayPublic"];
                 };
             };
             /** @description Malformed request body (not decodable) */
