@@ -6,6 +6,8 @@ const operational = [
   { bus: "left", node: 1, state: "operational" },
 ];
 
+const open = browserLink("open", null);
+
 describe("link chain", () => {
   it("browser ↔ server follows the socket", () => {
     expect(browserLink("open", null).state).toBe("open");
@@ -13,15 +15,21 @@ describe("link chain", () => {
     expect(browserLink("closed", 2.2)).toEqual({ state: "closed", kind: "bad", text: "disconnected, retrying in 3 s" });
   });
 
+  it("an open socket silent for over 3 s counts as down", () => {
+    expect(browserLink("open", null, STALE_AFTER_MS).state).toBe("open");
+    expect(browserLink("open", null, 4200)).toEqual({ state: "silent", kind: "bad", text: "no messages for 4 s" });
+    expect(serverLink(browserLink("open", null, 4200), "connected").state).toBe("unknown");
+  });
+
   it("server ↔ bridge is unknown without a socket, else the server's link state", () => {
-    expect(serverLink("closed", "connected").state).toBe("unknown");
-    expect(serverLink("open", "connected").kind).toBe("ok");
-    expect(serverLink("open", "lost")).toMatchObject({ state: "lost", kind: "bad" });
-    expect(serverLink("open", null).state).toBe("unknown");
+    expect(serverLink(browserLink("closed", 1), "connected").state).toBe("unknown");
+    expect(serverLink(open, "connected").kind).toBe("ok");
+    expect(serverLink(open, "lost")).toMatchObject({ state: "lost", kind: "bad" });
+    expect(serverLink(open, null).state).toBe("unknown");
   });
 
   it("bridge ↔ device from the nodes' heartbeat states in the bridge's status", () => {
-    const linked = serverLink("open", "connected");
+    const linked = serverLink(open, "connected");
     expect(deviceLink(linked, operational, 500)).toMatchObject({ state: "operational", kind: "ok" });
     expect(deviceLink(linked, [...operational, { bus: "left", node: 3, state: "lost" }], 500)).toMatchObject({
       state: "lost",
@@ -31,7 +39,7 @@ describe("link chain", () => {
     expect(deviceLink(linked, [{ bus: "right", node: 2, state: "pre-operational" }], 500).state).toBe("degraded");
     expect(deviceLink(linked, operational, 10_000).state).toBe("unknown");
     expect(deviceLink(linked, null, null).state).toBe("unknown");
-    expect(deviceLink(serverLink("open", "lost"), operational, 100).state).toBe("unknown");
+    expect(deviceLink(serverLink(open, "lost"), operational, 100).state).toBe("unknown");
   });
 });
 

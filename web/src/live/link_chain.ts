@@ -24,16 +24,26 @@ export interface LinkView {
   text: string;
 }
 
-export function browserLink(ws: WsState, retryInS: number | null): LinkView {
+/**
+ * `silentMs`: how long since the last message on the open socket (null: none yet). An open socket that has
+ * been silent past `STALE_AFTER_MS` is as good as down (the server sends a heartbeat every second).
+ */
+export function browserLink(ws: WsState, retryInS: number | null, silentMs: number | null = 0): LinkView {
+  if (ws === "open" && silentMs !== null && silentMs > STALE_AFTER_MS) {
+    return { state: "silent", kind: "bad", text: `no messages for ${Math.floor(silentMs / 1000)} s` };
+  }
   if (ws === "open") return { state: "open", kind: "ok", text: "connected" };
   if (ws === "connecting") return { state: "connecting", kind: "warn", text: "connecting…" };
   const text = retryInS === null ? "disconnected" : `disconnected, retrying in ${Math.max(0, Math.ceil(retryInS))} s`;
   return { state: "closed", kind: "bad", text };
 }
 
-/** `link` is the server's `LinkState` value (connected/disconnected/lost) or null (never linked). */
-export function serverLink(ws: WsState, link: string | null | undefined): LinkView {
-  if (ws !== "open") return { state: "unknown", kind: "warn", text: "unknown (no connection to the server)" };
+/**
+ * `link` is the server's `LinkState` value (connected/disconnected/lost) or null (never linked); `browser` is
+ * the browser ↔ server view: past a broken or silent socket nothing is known.
+ */
+export function serverLink(browser: LinkView, link: string | null | undefined): LinkView {
+  if (browser.state !== "open") return { state: "unknown", kind: "warn", text: "unknown (no news from the server)" };
   if (link === "connected") return { state: "connected", kind: "ok", text: "bridge linked" };
   if (link === "lost") return { state: "lost", kind: "bad", text: "bridge link lost" };
   if (link === "disconnected") return { state: "disconnected", kind: "bad", text: "bridge disconnected" };

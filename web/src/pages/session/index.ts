@@ -1,0 +1,266 @@
+/**
+ * The live Session screen (`#/sessions/:id`): the therapist's main screen on a 1280×800 tablet.
+ *
+ * Header with state and actions, a STOP that is always on screen, the alarms banner, live joint angles and
+ * torque–speed charts, stride count and cadence, settings (set vs applied, with a confirm step), the link
+ * chain, and the 3D view. Data: REST for the session, patient, device and alarms (refreshed on live events
+ * and a slow poll), the live WebSocket for telemetry and events.
+ */
+import { get, type Device, type Patient, type Session, type SettingChange, type User } from "../../api/client";
+import { h } from "../../dom";
+import { CadenceMeter, StrideCounter } from "../../live/cadence";
+import { frameRow, RING_COLUMNS } from "../../live/channels";
+import { browserLink, deviceLink, serverLink, staleness, type NodeState, type WsState } from "../../live/link_chain";
+import type { LiveMessage, TelemetryMessage } from "../../live/messages";
+import { SampleRing } from "../../live/ring";
+import { LiveTimeline } from "../../live/timeline";
+import type { Params } from "../../router";
+import { notice } from "../../ui/layout";
+import { AlarmsBanner } from "./alarms_banner";
+import { LiveCharts } from "./charts";
+import { canControl, SessionHeader, stopControl } from "./header";
+import { LiveSocket } from "./live_socket";
+import { SettingsPanel } from "./settings_panel";
+import { viewer3dPanel } from "./viewer3d";
+
+/** Ring rows: 10 s at up to 100 Hz with room for breaks; older rows are only kept for the window anyway. */
+const RING_CAPACITY = 2048;
+/** The session, its changes and the alarms are re-read this often (ms) besides on live events. */
+const POLL_MS = 5000;
+/** Stats, link chain and staleness are refreshed this often (ms); the charts draw per animation frame. */
+const TICK_MS = 250;
+
+const SETTABLE = new Set(["RUNNING", "PAUSED"]);
+
+export function sessionPage(root: HTMLElement, params: Params): () => void {
+  const sessionId = Number(params["id"]);
+  if (!Number.isInteger(sessionId) || sessionId < 1) {
+    root.replaceChildren(notice(`"${params["id"] ?? ""}" is not a session id.`, "error"));
+    return () => undefined;
+  }
+
+  let user: User | null = null;
+  let session: Session | null = null;
+  let latestChange: SettingChange | null = null;
+  let closed = false;
+
+  // -- live state -----------------------------------------------------------------------------------
+  const ring = new SampleRing(RING_CAPACITY, RING_COLUMNS.length);
+  const timeline = new LiveTimeline(ring);
+  const row = new Float64Array(RING_COLUMNS.length);
+  const cadence = new CadenceMeter();
+  const strides = new StrideCounter();
+  let wsState: WsState = "connecting";
+  let retryAtMs: number | null = null;
+  let serverLinkState: string | null = null;
+  let nodes: NodeState[] | null = null;
+  let statusAtMs: number | null = null;
+  let lastMessageMs: number | null = null;
+  let lastTelemetryMs: number | null = null;
+  let latest: TelemetryMessage | null = null;
+
+  // -- the screen -----------------------------------------------------------------------------------
+  const header = new SessionHeader(sessionId, (s) => {
+    showSession(s);
+    void refresh();
+  });
+  const stop = stopControl(sessionId, (s) => {
+    showSession(s);
+    void refresh();
+  });
+  const alarms = new AlarmsBanner(sessionId, () => canControl(user));
+  const charts = new LiveCharts(ring);
+  const settings = new SettingsPanel({
+    editable: () => {
+      if (!canControl(user)) return { ok: false, why: "Watching only: your role cannot change settings." };
+      if (!session) return { ok: false, why: "Loading the session…" };
+      if (!SETTABLE.has(session.state)) return { ok: false, why: `Settings can be changed while the session runs or is paused (it is ${session.state}).` };
+      if (session.controller_id !== user!.id) return { ok: false, why: "Take control to change the settings." };
+      return { ok: true, why: "" };
+    },
+    changed: () => void refresh(),
+  });
+  const strideCount = h("strong", { class: "stat-value", "data-testid": "stride-count" }, "—");
+  const cadenceText = h("strong", { class: "stat-value", "data-testid": "cadence" }, "—");
+  const phaseText = h("strong", { class: "stat-value", "data-testid": "gait-phase" }, "—");
+  const phaseBar = h("span", { class: "phase-fill" });
+  const walking = h("span", { class: "muted", "data-testid": "walking" }, "");
+  const stats = h(
+    "section",
+    { class: "card gait-stats" },
+    h("div", { class: "stat" }, h("span", { class: "stat-label" }, "Strides"), strideCount),
+    h("div", { class: "stat" }, h("span", { class: "stat-label" }, "Cadence"), cadenceText, h("span", { class: "muted" }, "steps/min")),
+    h(
+      "div",
+      { class: "stat stat-phase" },
+      h("span", { class: "stat-label" }, "Gait phase"),
+      phaseText,
+      h("span", { class: "phase-bar", "aria-hidden": "true" }, phaseBar),
+      walking,
+    ),
+  );
+  const loadMessage = h("div");
+  root.replaceChildren(
+    h(
+      "div",
+      { class: "session-screen" },
+      header.element,
+      loadMessage,
+      alarms.element,
+      h(
+        "div",
+        { class: "session-grid" },
+        charts.element,
+        h("aside", { class: "session-side" }, stats, settings.element, viewer3dPanel(sessionId)),
+      ),
+      stop,
+    ),
+  );
+
+  function showSession(s: Session): void {
+    session = s;
+    header.setSession(s, user);
+    settings.setSession(s, latestChange);
+  }
+
+  // -- REST -----------------------------------------------------------------------------------------
+  let refreshing: Promise<void> | null = null;
+  async function refresh(): Promise<void> {
+    if (refreshing) return refreshing;
+    refreshing = (async () => {
+      try {
+        const [s, changes] = await Promise.all([
+          get<Session>(`/sessions/${sessionId}`),
+          get<{ data: SettingChange[] }>(`/sessions/${sessionId}/settings/changes`),
+        ]);
+        latestChange = changes.data[changes.data.length - 1] ?? null;
+        if (!closed) showSession(s);
+      } catch (error) {
+        if (!closed) header.say(`Could not refresh the session: ${(error as Error).message}`, "error");
+      } finally {
+        refreshing = null;
+      }
+    })();
+    return refreshing;
+  }
+
+  async function load(): Promise<void> {
+    try {
+      const [me, s] = await Promise.all([get<User>("/users/me"), get<Session>(`/sessions/${sessionId}`)]);
+      user = me;
+      showSession(s);
+      const [patient, device] = await Promise.all([get<Patient>(`/patients/${s.patient_id}`), get<Device>(`/devices/${s.device_id}`)]);
+      if (closed) return;
+      header.setIdentity(patient.code, device.serial);
+      settings.setPatient(patient);
+      await refresh();
+    } catch (error) {
+      loadMessage.replaceChildren(notice(`Session ${sessionId} could not be loaded: ${(error as Error).message}`, "error"));
+    }
+  }
+
+  // -- live -----------------------------------------------------------------------------------------
+  function onTelemetry(message: TelemetryMessage, receivedMs: number): void {
+    lastTelemetryMs = receivedMs;
+    latest = message;
+    const outcome = timeline.append(message.t, frameRow(message.values, row));
+    if (outcome === "reset") cadence.reset();
+    if (outcome !== "duplicate" && outcome !== "rejected") charts.markDirty();
+  }
+
+  function onMessage(message: LiveMessage, receivedMs: number): void {
+    lastMessageMs = receivedMs;
+    switch (message.type) {
+      case "telemetry":
+        onTelemetry(message, receivedMs);
+        break;
+      case "hello":
+        serverLinkState = message.link;
+        break;
+      case "heartbeat":
+        serverLinkState = message.link;
+        break;
+      case "link":
+        if (message.state !== "connected") timeline.markInterrupted();
+        if (message.state !== serverLinkState) void alarms.reload();
+        serverLinkState = message.state;
+        void refresh();
+        break;
+      case "status":
+        nodes = Array.isArray(message.nodes) ? message.nodes : null;
+        statusAtMs = receivedMs;
+        break;
+      case "stride":
+        cadence.addStrike(message.t);
+        break;
+      case "alarm":
+      case "recorder_trouble":
+        void alarms.reload();
+        break;
+      case "command_failed":
+        header.say(`The device did not carry out "${message.kind ?? "a command"}": ${message.error ?? "no reason given"}`, "error");
+        void refresh();
+        break;
+      case "settings_applied":
+      case "command_acked":
+        void refresh();
+        break;
+    }
+  }
+
+  const socket = new LiveSocket(sessionId, {
+    onMessage,
+    onState(state, retryAt) {
+      wsState = state;
+      retryAtMs = retryAt;
+      if (state === "open") {
+        // A new connection: whatever came before is not joined to what comes now.
+        timeline.markInterrupted();
+        void refresh();
+        void alarms.reload();
+      }
+      tick();
+    },
+  });
+
+  // -- the slow parts of the screen ----------------------------------------------------------------
+  function tick(): void {
+    const now = performance.now();
+    const ws = browserLink(wsState, retryAtMs === null ? null : (retryAtMs - now) / 1000, lastMessageMs === null ? null : now - lastMessageMs);
+    const server = serverLink(ws, serverLinkState);
+    const device = deviceLink(server, nodes, statusAtMs === null ? null : now - statusAtMs);
+    header.setLinks(ws, server, device);
+    const stale = staleness({ nowMs: now, ws: wsState, lastMessageMs, lastTelemetryMs, link: serverLinkState });
+    charts.setStale(stale.stale, stale.reason);
+    if (latest) {
+      const values = latest.values;
+      const count = strides.update(values["stride_count"]);
+      strideCount.textContent = count === null ? "—" : String(count);
+      const spm = cadence.stepsPerMin(latest.t ?? NaN);
+      cadenceText.textContent = spm === null ? "—" : spm.toFixed(0);
+      const phase = values["gait_phase"];
+      const known = typeof phase === "number" && Number.isFinite(phase);
+      phaseText.textContent = known ? `${Math.round(phase * 100)} %` : "—";
+      phaseBar.style.width = known ? `${Math.min(100, Math.max(0, phase * 100)).toFixed(1)}%` : "0%";
+      const walks = values["walking"];
+      walking.textContent = walks === null || walks === undefined ? "" : walks >= 0.5 ? "walking" : "standing";
+    }
+  }
+  const ticker = window.setInterval(tick, TICK_MS);
+  const poller = window.setInterval(() => {
+    void refresh();
+    void alarms.reload();
+  }, POLL_MS);
+
+  void load();
+  void alarms.reload();
+
+  return () => {
+    closed = true;
+    window.clearInterval(ticker);
+    window.clearInterval(poller);
+    socket.close();
+    charts.destroy();
+    header.destroy();
+  };
+}

@@ -1,0 +1,252 @@
+/**
+ * A torque–speed plane on a canvas: the trail of the last `TRAIL_S` of each channel, the newest point marked,
+ * points beyond the limits drawn red. Pulleys are normalised (ν, with the ‖ν‖∞ ≤ 1 box, paper Fig. 4);
+ * joints are in rad/s and N·m with their torque maxima as dashed lines (paper Fig. 10b).
+ *
+ * Drawing reads the ring in place (no copies, no per-frame arrays).
+ */
+import { h } from "../../dom";
+import type { TorqueSpeedChannel } from "../../live/channels";
+import type { SampleRing } from "../../live/ring";
+import {
+  beyondJointMax,
+  HIP_TORQUE_MAX_NM,
+  KNEE_TORQUE_MAX_NM,
+  normalised,
+  outsideBox,
+  PULLEY_LIMITS,
+  symmetricRange,
+  trailExtent,
+} from "../../live/torque_speed";
+
+const LEG_COLOUR = { right: "#1f6feb", left: "#bf3989" } as const;
+const OUTSIDE = "#cf222e";
+const PAD = { left: 40, right: 8, top: 8, bottom: 32 };
+
+export type PlotKind = "pulley" | "joint";
+
+export class TorqueSpeedPlot {
+  readonly element: HTMLElement;
+  private readonly canvas: HTMLCanvasElement;
+  private readonly host: HTMLElement;
+  private readonly context: CanvasRenderingContext2D;
+  private width = 0;
+  private height = 0;
+  private readonly extent = { speed: 0, torque: 0 };
+  /** Points beyond the limits in the last drawn trail. */
+  outsideCount = 0;
+
+  constructor(
+    readonly kind: PlotKind,
+    private readonly channels: readonly TorqueSpeedChannel[],
+    testId: string,
+  ) {
+    this.canvas = h("canvas", { class: "ts-canvas", role: "img", "aria-label": this.title() });
+    this.context = this.canvas.getContext("2d")!;
+    this.host = h("div", { class: "ts-host" }, this.canvas);
+    const legend = h(
+      "div",
+      { class: "ts-legend" },
+      channels.map((ch) =>
+        h(
+          "span",
+          { class: `ts-key ts-${ch.leg}` },
+          h("i", { class: `ts-mark ${this.markOf(ch) === "square" ? "square" : ""}`, style: `background:${LEG_COLOUR[ch.leg]}` }),
+          `${ch.leg === "right" ? "R" : "L"} ${kind === "pulley" ? `pulley ${ch.name}` : ch.name}`,
+        ),
+      ),
+      h("span", { class: "ts-key" }, h("i", { class: "ts-mark", style: `background:${OUTSIDE}` }), "beyond limit"),
+    );
+    this.element = h(
+      "figure",
+      { class: "ts-plot", "data-testid": testId, "data-outside": "0" },
+      h("figcaption", {}, this.title()),
+      this.host,
+      legend,
+    );
+  }
+
+  private title(): string {
+    return this.kind === "pulley" ? "Pulleys vs actuator limits (last 1.5 s)" : "Joints torque–speed (last 1.5 s)";
+  }
+
+  private markOf(ch: TorqueSpeedChannel): "circle" | "square" {
+    return ch.name === "A" || ch.name === "hip" ? "circle" : "square";
+  }
+
+  /** Fits the canvas to its host box (the CSS lays the host out; the canvas fills it). */
+  fit(): void {
+    const box = this.host.getBoundingClientRect();
+    if (box.width > 0 && box.height > 0) this.resize(box.width, box.height);
+  }
+
+  /** Sizes the canvas (CSS px × devicePixelRatio). */
+  resize(width: number, height: number): void {
+    const ratio = window.devicePixelRatio || 1;
+    this.width = Math.max(100, Math.floor(width));
+    this.height = Math.max(100, Math.floor(height));
+    this.canvas.width = Math.round(this.width * ratio);
+    this.canvas.height = Math.round(this.height * ratio);
+    this.canvas.style.width = `${this.width}px`;
+    this.canvas.style.height = `${this.height}px`;
+    this.context.setTransform(ratio, 0, 0, ratio, 0, 0);
+  }
+
+  /** Draws the trail of rows with time ≥ `fromS`. */
+  draw(ring: SampleRing, fromS: number): void {
+    const ctx = this.context;
+    const w = this.width;
+    const hgt = this.height;
+    if (w === 0) return;
+    const pulley = this.kind === "pulley";
+    trailExtent(ring, fromS, this.channels, pulley ? PULLEY_LIMITS : null, this.extent);
+    const xr = pulley ? symmetricRange(this.extent.speed, 1.25, 3, 0.25) : symmetricRange(this.extent.speed, 4, 30, 2);
+    const yr = pulley ? symmetricRange(this.extent.torque, 1.25, 3, 0.25) : symmetricRange(this.extent.torque, 20, 100, 10);
+    const plotW = w - PAD.left - PAD.right;
+    const plotH = hgt - PAD.top - PAD.bottom;
+    const px = (v: number) => PAD.left + ((v + xr) / (2 * xr)) * plotW;
+    const py = (v: number) => PAD.top + ((yr - v) / (2 * yr)) * plotH;
+
+    ctx.clearRect(0, 0, w, hgt);
+    this.frame(ctx, xr, yr, px, py, plotW, plotH);
+    if (pulley) {
+      ctx.fillStyle = "rgba(26, 127, 55, 0.07)";
+      ctx.strokeStyle = "#1a7f37";
+      ctx.lineWidth = 1.5;
+      ctx.setLineDash([]);
+      ctx.fillRect(px(-1), py(1), px(1) - px(-1), py(-1) - py(1));
+      ctx.strokeRect(px(-1), py(1), px(1) - px(-1), py(-1) - py(1));
+    } else {
+      ctx.setLineDash([5, 4]);
+      ctx.lineWidth = 1;
+      for (const [max, label] of [
+        [HIP_TORQUE_MAX_NM, "hip max"],
+        [KNEE_TORQUE_MAX_NM, "knee max"],
+      ] as const) {
+        if (max > yr) continue;
+        for (const sign of [1, -1]) {
+          ctx.strokeStyle = "#9a6700";
+          ctx.beginPath();
+          ctx.moveTo(PAD.left, py(sign * max));
+          ctx.lineTo(PAD.left + plotW, py(sign * max));
+          ctx.stroke();
+        }
+        ctx.fillStyle = "#9a6700";
+        ctx.fillText(label, PAD.left + 4, py(max) - 3);
+      }
+      ctx.setLineDash([]);
+    }
+
+    ctx.save();
+    ctx.beginPath();
+    ctx.rect(PAD.left, PAD.top, plotW, plotH);
+    ctx.clip();
+    let outside = 0;
+    const start = ring.firstIndexAtOrAfter(fromS);
+    for (const ch of this.channels) {
+      const colour = LEG_COLOUR[ch.leg];
+      // the trail: a polyline, lifted at every NaN (a gap)
+      ctx.strokeStyle = colour;
+      ctx.globalAlpha = 0.45;
+      ctx.lineWidth = 1.5;
+      ctx.beginPath();
+      let open = false;
+      for (let i = start; i < ring.length; i++) {
+        const { x, y } = this.point(ring, i, ch, pulley);
+        if (Number.isNaN(x) || Number.isNaN(y)) {
+          open = false;
+          continue;
+        }
+        if (open) ctx.lineTo(px(x), py(y));
+        else ctx.moveTo(px(x), py(y));
+        open = true;
+      }
+      ctx.stroke();
+      ctx.globalAlpha = 1;
+      // beyond the limits: red marks along the trail
+      let newest = -1;
+      for (let i = start; i < ring.length; i++) {
+        const { x, y } = this.point(ring, i, ch, pulley);
+        if (Number.isNaN(x) || Number.isNaN(y)) continue;
+        newest = i;
+        if (pulley ? outsideBox(x, y) : beyondJointMax(ch.name, y)) {
+          outside++;
+          ctx.fillStyle = OUTSIDE;
+          ctx.beginPath();
+          ctx.arc(px(x), py(y), 3.5, 0, 2 * Math.PI);
+          ctx.fill();
+        }
+      }
+      if (newest >= 0) {
+        const { x, y } = this.point(ring, newest, ch, pulley);
+        const beyond = pulley ? outsideBox(x, y) : beyondJointMax(ch.name, y);
+        ctx.fillStyle = beyond ? OUTSIDE : colour;
+        ctx.strokeStyle = "#fff";
+        ctx.lineWidth = 1.5;
+        ctx.beginPath();
+        if (this.markOf(ch) === "circle") ctx.arc(px(x), py(y), 6, 0, 2 * Math.PI);
+        else ctx.rect(px(x) - 5.5, py(y) - 5.5, 11, 11);
+        ctx.fill();
+        ctx.stroke();
+      }
+    }
+    ctx.restore();
+    if (outside !== this.outsideCount) {
+      this.outsideCount = outside;
+      this.element.dataset["outside"] = String(outside);
+    }
+  }
+
+  private readonly scratch = { x: NaN, y: NaN };
+
+  /** A channel's (speed, torque) at row `i`, normalised for pulleys; reuses one object. */
+  private point(ring: SampleRing, i: number, ch: TorqueSpeedChannel, pulley: boolean): { x: number; y: number } {
+    const speed = ring.valueAt(i, ch.speedColumn);
+    const torque = ring.valueAt(i, ch.torqueColumn);
+    this.scratch.x = pulley ? normalised(speed, PULLEY_LIMITS.speedRadS) : speed;
+    this.scratch.y = pulley ? normalised(torque, PULLEY_LIMITS.torqueNm) : torque;
+    return this.scratch;
+  }
+
+  private frame(
+    ctx: CanvasRenderingContext2D,
+    xr: number,
+    yr: number,
+    px: (v: number) => number,
+    py: (v: number) => number,
+    plotW: number,
+    plotH: number,
+  ): void {
+    ctx.font = "12px system-ui, sans-serif";
+    ctx.strokeStyle = "#d5dbe3";
+    ctx.lineWidth = 1;
+    ctx.setLineDash([]);
+    ctx.strokeRect(PAD.left, PAD.top, plotW, plotH);
+    ctx.beginPath();
+    ctx.moveTo(px(0), PAD.top);
+    ctx.lineTo(px(0), PAD.top + plotH);
+    ctx.moveTo(PAD.left, py(0));
+    ctx.lineTo(PAD.left + plotW, py(0));
+    ctx.stroke();
+    ctx.fillStyle = "#5b6675";
+    const fmt = (v: number) => (Math.abs(v) >= 10 || Number.isInteger(v) ? v.toFixed(0) : v.toFixed(2));
+    // end labels aligned inwards so they stay on the canvas
+    ctx.textAlign = "left";
+    ctx.fillText(fmt(-xr), px(-xr), PAD.top + plotH + 14);
+    ctx.textAlign = "center";
+    ctx.fillText("0", px(0), PAD.top + plotH + 14);
+    ctx.textAlign = "right";
+    ctx.fillText(fmt(xr), px(xr), PAD.top + plotH + 14);
+    ctx.textAlign = "center";
+    ctx.fillText(this.kind === "pulley" ? "speed q̇ / q̇_lim" : "speed (rad/s)", PAD.left + plotW / 2, PAD.top + plotH + 28);
+    ctx.textAlign = "right";
+    for (const v of [-yr, 0, yr]) ctx.fillText(fmt(v), PAD.left - 4, py(v) + 4);
+    ctx.save();
+    ctx.translate(12, PAD.top + plotH / 2);
+    ctx.rotate(-Math.PI / 2);
+    ctx.textAlign = "center";
+    ctx.fillText(this.kind === "pulley" ? "torque τ / τ_lim" : "torque (N·m)", 0, 0);
+    ctx.restore();
+    ctx.textAlign = "left";
+  }
+}
