@@ -6,7 +6,7 @@
  * chain, and the 3D view. Data: REST for the session, patient, device and alarms (refreshed on live events
  * and a slow poll), the live WebSocket for telemetry and events.
  */
-import { get, type Device, type Patient, type Session, type SettingChange, type User } from "../../api/client";
+import { ApiError, get, type Device, type Patient, type Session, type SettingChange, type User } from "../../api/client";
 import { h } from "../../dom";
 import { CadenceMeter, StrideCounter } from "../../live/cadence";
 import { frameRow, RING_COLUMNS } from "../../live/channels";
@@ -88,7 +88,12 @@ export function sessionPage(root: HTMLElement, params: Params): () => void {
   const stats = h(
     "section",
     { class: "card gait-stats" },
-    h("div", { class: "stat" }, h("span", { class: "stat-label" }, "Strides"), strideCount),
+    h(
+      "div",
+      { class: "stat", title: "Right heel strikes the device has counted since it started" },
+      h("span", { class: "stat-label" }, "Strides (device)"),
+      strideCount,
+    ),
     h("div", { class: "stat" }, h("span", { class: "stat-label" }, "Cadence"), cadenceText, h("span", { class: "muted" }, "steps/min")),
     h(
       "div",
@@ -156,6 +161,8 @@ export function sessionPage(root: HTMLElement, params: Params): () => void {
       await refresh();
     } catch (error) {
       loadMessage.replaceChildren(notice(`Session ${sessionId} could not be loaded: ${(error as Error).message}`, "error"));
+      // no such session: the live stream would be refused on every retry
+      if (error instanceof ApiError && error.status === 404) socket.close();
     }
   }
 

@@ -163,10 +163,11 @@ export class SettingsPanel {
     }
     const pending = latest?.state === "PENDING";
     this.element.dataset["pending"] = pending ? "true" : "false";
-    if (pending) this.status.textContent = "Pending: waiting for the device to apply…";
+    if (session.state === "CREATED") this.status.textContent = "Sent to the device when the session starts";
+    else if (pending) this.status.textContent = "Pending: waiting for the device to apply…";
     else if (applied) this.status.textContent = session.applied_at ? `Applied ${new Date(session.applied_at).toLocaleTimeString()}` : "Applied";
     else this.status.textContent = "Not applied by the device yet";
-    this.status.className = `settings-status ${pending ? "pending" : ""}`;
+    this.status.className = `settings-status ${pending && session.state !== "CREATED" ? "pending" : ""}`;
     this.refreshEditable();
   }
 
