@@ -1,0 +1,101 @@
+/**
+ * The session report (`#/sessions/:id/report`): the paper's Fig. 9 and Fig. 10 for this session, their
+ * figures as a table, the settings timeline and the alarms; export of the recording and a 3D replay.
+ */
+import { API, get, type Alarm, type Patient, type Session, type SettingChange } from "../../api/client";
+import { h } from "../../dom";
+import { ChartSet } from "../../charts/chart_set";
+import type { Params } from "../../router";
+import { localTime } from "../../ui/format";
+import { notice } from "../../ui/layout";
+import { alarmsSection } from "./alarms";
+import { fig10Section } from "./fig10";
+import { fig9Section } from "./fig9";
+import { reportMessage } from "./message";
+import { replayControl } from "./replay";
+import type { ReportJson } from "./report_types";
+import { summarySection } from "./summary";
+import { timelineSection } from "./timeline";
+
+const ALARMS_SHOWN = 500;
+
+function header(id: number, session: Session | null, patient: Patient | null): HTMLElement {
+  const facts = session
+    ? [
+        patient ? `Patient ${patient.code}` : `Patient ${session.patient_id}`,
+        `device ${session.device_id}`,
+        `started ${localTime(session.started_at)}`,
+        session.stopped_at ? `stopped ${localTime(session.stopped_at)}` : null,
+      ].filter(Boolean)
+    : [];
+  return h(
+    "div",
+    { class: "report-header" },
+    h("h1", {}, `Session ${id} · report `, session ? h("span", { class: `pill state-${session.state.toLowerCase()}` }, session.state.toLowerCase()) : null),
+    h("p", { class: "muted" }, facts.join(" · ")),
+  );
+}
+
+function exportLink(id: number, session: Session | null): HTMLElement {
+  const link = h("a", { class: "button-link", href: `${API}/sessions/${id}/export`, download: `session-${id}.mcap`, "data-testid": "export-mcap" }, "Export MCAP");
+  const finished = session?.state === "STOPPED" || session?.state === "RECOVERED";
+  return h("span", { class: "export" }, link, finished ? null : h("span", { class: "muted" }, " the file is complete once the session is stopped"));
+}
+
+export function reportPage(root: HTMLElement, params: Params): () => void {
+  const id = Number(params["id"]);
+  const charts = new ChartSet();
+  let gone = false;
+  const load = async () => {
+    charts.destroy();
+    root.replaceChildren(h("p", { class: "muted" }, "Loading the report…"));
+    const [session, report, changes, alarms] = await Promise.allSettled([
+      get<Session>(`/sessions/${id}`),
+      get<ReportJson>(`/sessions/${id}/report`),
+      get<{ data: SettingChange[] }>(`/sessions/${id}/settings/changes`),
+      get<{ data: Alarm[]; count: number }>(`/alarms?session_id=${id}&limit=${ALARMS_SHOWN}`),
+    ]);
+    if (gone) return;
+    const sessionValue = session.status === "fulfilled" ? session.value : null;
+    const patient = sessionValue ? await get<Patient>(`/patients/${sessionValue.patient_id}`).catch(() => null) : null;
+    if (gone) return;
+    const replay = replayControl(id);
+    const refresh = h("button", { type: "button", onclick: () => void load() }, "Refresh");
+    const draws: (() => void)[] = [];
+    const parts: (HTMLElement | null)[] = [
+      header(id, sessionValue, patient),
+      h("div", { class: "row report-actions" }, h("a", { class: "button-link", href: `#/sessions/${id}` }, "Session screen"), exportLink(id, sessionValue), replay.button, refresh),
+      session.status === "rejected" ? notice(`The session could not be loaded: ${(session.reason as Error).message}`, "error") : null,
+      replay.panel,
+    ];
+    if (report.status === "fulfilled") {
+      const fig9 = fig9Section(report.value, charts);
+      const fig10 = fig10Section(report.value, charts);
+      parts.push(summarySection(report.value), fig9.section, fig10.section);
+      draws.push(fig9.draw, fig10.draw);
+    } else {
+      parts.push(h("p", { class: "notice report-message", role: "status", "data-testid": "report-message" }, reportMessage(report.reason)));
+    }
+    if (changes.status === "fulfilled") {
+      const end = sessionValue?.stopped_at ? Date.parse(sessionValue.stopped_at) / 1000 : Date.now() / 1000;
+      const timeline = timelineSection(changes.value.data, end, charts);
+      parts.push(timeline.section);
+      draws.push(timeline.draw);
+    } else {
+      parts.push(h("section", { class: "card", "data-testid": "settings-timeline" }, h("h2", {}, "Settings timeline"), notice((changes.reason as Error).message, "error")));
+    }
+    parts.push(
+      alarms.status === "fulfilled"
+        ? alarmsSection(alarms.value.data, alarms.value.count)
+        : h("section", { class: "card", "data-testid": "report-alarms" }, h("h2", {}, "Alarms"), notice((alarms.reason as Error).message, "error")),
+    );
+    root.replaceChildren(h("div", { class: "report" }, parts));
+    // Charts size themselves to their containers, so they are drawn once the page is laid out.
+    for (const draw of draws) draw();
+  };
+  void load();
+  return () => {
+    gone = true;
+    charts.destroy();
+  };
+}
