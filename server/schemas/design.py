@@ -114,4 +114,7 @@ class PulleyRatioDesignPublic(BaseModel):
     tie_break: str = Field(description="How one pair is chosen from the optimal region.")
     built: RatioEvaluationPublic = Field(description="The built device's ratios (1.86, 0.64).")
     paper: RatioEvaluationPublic = Field(description="The paper's optimum (1.88, 0.67).")
-    landscape: CostLandscapePublic
+    landscape: CostLandscapePublic = Field(description="J over γa, γb in 0.05-4.0 (80 × 80).")
+    landscape_zoom: CostLandscapePublic = Field(
+        description="J around the optimal region's bounding box, with a margin (50 × 50)."
+    )

@@ -70,17 +70,26 @@ def test_the_chosen_pair_carries_the_domain_evaluation_of_its_pulley_loads(
     assert body["assist_fraction"] == 0.5
 
 
-def test_the_landscape_is_a_modest_grid_of_the_domain_cost(
-    client: TestClient, viewer_headers: Headers
+@pytest.mark.parametrize("key", ["landscape", "landscape_zoom"])
+def test_the_landscapes_are_modest_grids_of_the_domain_cost(
+    client: TestClient, viewer_headers: Headers, key: str
 ) -> None:
-    landscape = client.get(URL, headers=viewer_headers).json()["landscape"]
-    gamma_a, gamma_b, j = (np.asarray(landscape[key]) for key in ("gamma_a", "gamma_b", "j"))
+    landscape = client.get(URL, headers=viewer_headers).json()[key]
+    gamma_a, gamma_b, j = (np.asarray(landscape[name]) for name in ("gamma_a", "gamma_b", "j"))
     assert 10 <= gamma_a.size <= 80
     assert 10 <= gamma_b.size <= 80
     assert j.shape == (gamma_a.size, gamma_b.size)
     assert np.all(np.diff(gamma_a) > 0)
     expected = cost_landscape(gamma_a, gamma_b)
     np.testing.assert_allclose(j, expected.j, atol=1e-3)
+
+
+def test_the_zoomed_landscape_frames_the_optimal_region(client: TestClient, viewer_headers: Headers) -> None:
+    body = client.get(URL, params={"qdot_lim_rad_s": 7.49}, headers=viewer_headers).json()
+    zoom, region = body["landscape_zoom"], body["optimal_region"]
+    assert zoom["gamma_a"][0] < region["gamma_a"][0] <= region["gamma_a"][1] < zoom["gamma_a"][-1]
+    assert zoom["gamma_b"][0] < region["gamma_b"][0] <= region["gamma_b"][1] < zoom["gamma_b"][-1]
+    assert zoom["gamma_a"][-1] - zoom["gamma_a"][0] < 1.0
 
 
 @pytest.mark.parametrize(

@@ -12,6 +12,7 @@ from functools import lru_cache
 from typing import Annotated
 
 import numpy as np
+import numpy.typing as npt
 from fastapi import APIRouter, Query
 
 from cowalk.actuator import PULLEY_SPEED_LIMIT_RAD_S, PULLEY_TORQUE_LIMIT_NM, ActuatorLimits
@@ -40,6 +41,8 @@ from server.schemas.design import (
     TauLimNm,
 )
 
+FloatArray = npt.NDArray[np.float64]
+
 router = APIRouter(prefix="/design", tags=["design"])
 
 PAPER_RATIOS = PulleyRatios(1.88, 0.67)
@@ -48,6 +51,10 @@ LANDSCAPE_RANGE = (0.05, 4.0)
 """γ window of the landscape sent for display (the optimiser scans ``GAMMA_RANGE`` itself)."""
 LANDSCAPE_POINTS = 80
 """Grid points per axis of the displayed landscape: 80 × 80 values."""
+ZOOM_POINTS = 50
+"""Grid points per axis of the landscape around the optimal region."""
+ZOOM_MARGIN = 0.15
+"""Least margin (ratio units) around the optimal region's bounding box in the zoomed landscape."""
 DECIMALS = 4
 CACHE_SIZE = 32
 TIE_BREAK_TEXT = (
@@ -81,14 +88,25 @@ def _evaluation(evaluation: RatioEvaluation, region: OptimalRegion) -> RatioEval
     )
 
 
-def _landscape(load: DesignLoad, limits: ActuatorLimits) -> CostLandscapePublic:
-    axis = np.linspace(*LANDSCAPE_RANGE, LANDSCAPE_POINTS)
-    landscape = cost_landscape(axis, axis, load, limits)
+def _landscape(
+    gamma_a: FloatArray, gamma_b: FloatArray, load: DesignLoad, limits: ActuatorLimits
+) -> CostLandscapePublic:
+    landscape = cost_landscape(gamma_a, gamma_b, load, limits)
     return CostLandscapePublic(
-        gamma_a=np.round(axis, DECIMALS).tolist(),
-        gamma_b=np.round(axis, DECIMALS).tolist(),
+        gamma_a=np.round(gamma_a, DECIMALS).tolist(),
+        gamma_b=np.round(gamma_b, DECIMALS).tolist(),
         j=np.round(landscape.j, DECIMALS).tolist(),
     )
+
+
+def _zoom_axis(bounds: tuple[float, float]) -> FloatArray:
+    """``ZOOM_POINTS`` values over the bounds widened by a margin, kept inside ``LANDSCAPE_RANGE``."""
+    low, high = bounds
+    margin = max(ZOOM_MARGIN, 0.25 * (high - low))
+    axis: FloatArray = np.linspace(
+        max(LANDSCAPE_RANGE[0], low - margin), min(LANDSCAPE_RANGE[1], high + margin), ZOOM_POINTS
+    )
+    return axis
 
 
 def _region(region: OptimalRegion) -> OptimalRegionPublic:
@@ -124,6 +142,7 @@ def pulley_ratio_design(
     with _optimiser_lock:
         result = optimize(load, limits)
     region = result.optimal_region
+    full = np.linspace(*LANDSCAPE_RANGE, LANDSCAPE_POINTS)
     return PulleyRatioDesignPublic(
         tau_lim_nm=tau_lim_nm,
         qdot_lim_rad_s=qdot_lim_rad_s,
@@ -137,7 +156,8 @@ def pulley_ratio_design(
         tie_break=TIE_BREAK_TEXT,
         built=_evaluation(evaluate(PulleyRatios(), load, limits), region),
         paper=_evaluation(evaluate(PAPER_RATIOS, load, limits), region),
-        landscape=_landscape(load, limits),
+        landscape=_landscape(full, full, load, limits),
+        landscape_zoom=_landscape(_zoom_axis(region.gamma_a), _zoom_axis(region.gamma_b), load, limits),
     )
 
 
@@ -149,6 +169,7 @@ def read_pulley_ratio_design(
     body_mass_kg: Annotated[BodyMassKg, Query()] = DESIGN_MASS_KG,
     assist_fraction: Annotated[AssistFraction, Query()] = DESIGN_ASSIST_FRACTION,
 ) -> PulleyRatioDesignPublic:
-    """J(γa, γb) on an 80 × 80 grid, J* and its optimal region, the tie-broken choice and the loads of
-    the chosen, built (1.86, 0.64) and paper (1.88, 0.67) ratios (any logged-in role)."""
+    """J(γa, γb) on an 80 × 80 grid and 50 × 50 around the optimum, J* and its optimal region, the
+    tie-broken choice and the loads of the chosen, built (1.86, 0.64) and paper (1.88, 0.67) ratios
+    (any logged-in role)."""
     return pulley_ratio_design(tau_lim_nm, qdot_lim_rad_s, body_mass_kg, assist_fraction)

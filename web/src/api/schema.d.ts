@@ -133,8 +133,9 @@ export interface paths {
         };
         /**
          * Read Pulley Ratio Design
-         * @description J(γa, γb) on an 80 × 80 grid, J* and its optimal region, the tie-broken choice and the loads of
-         *     the chosen, built (1.86, 0.64) and paper (1.88, 0.67) ratios (any logged-in role).
+         * @description J(γa, γb) on an 80 × 80 grid and 50 × 50 around the optimum, J* and its optimal region, the
+         *     tie-broken choice and the loads of the chosen, built (1.86, 0.64) and paper (1.88, 0.67) ratios
+         *     (any logged-in role).
          */
         get: operations["read_pulley_ratio_design_api_v1_design_pulley_ratio_get"];
         put?: never;
@@ -1304,7 +1305,10 @@ export interface components {
              * @description J*, the lowest cost found (dimensionless).
              */
             j_min: number;
+            /** @description J over γa, γb in 0.05-4.0 (80 × 80). */
             landscape: components["schemas"]["CostLandscapePublic"];
+            /** @description J around the optimal region's bounding box, with a margin (50 × 50). */
+            landscape_zoom: components["schemas"]["CostLandscapePublic"];
             optimal_region: components["schemas"]["OptimalRegionPublic"];
             /** @description The paper's optimum (1.88, 0.67). */
             paper: components["schemas"]["RatioEvaluationPublic"];
