@@ -39,6 +39,12 @@ class Dashboard:
     page: Page
     watch: PageWatch
     stack: DemoStack
+    name: str
+
+    def shot(self, step: str) -> None:
+        """Save a screenshot of this moment as ``out/screenshots/<test>-<step>.png``."""
+        SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+        self.page.screenshot(path=str(SCREENSHOTS / f"{self.name}-{step}.png"), full_page=True)
 
     def open(self, route: str) -> None:
         """Go to a hash route, e.g. ``/patients``."""
@@ -127,10 +133,10 @@ def dashboard(request: pytest.FixtureRequest, browser: Browser, stack: DemoStack
     page = context.new_page()
     watch = PageWatch(stack.base_url)
     watch.attach(page)
+    name = re.sub(r"[^\w.-]+", "_", request.node.name)
     try:
-        yield Dashboard(page, watch, stack)
+        yield Dashboard(page, watch, stack, name)
     finally:
-        name = re.sub(r"[^\w.-]+", "_", request.node.name)
         SCREENSHOTS.mkdir(parents=True, exist_ok=True)
         try:
             page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=True)

@@ -88,3 +88,8 @@ def test_the_devices_page_shows_the_simulated_device_linked(dashboard: Dashboard
     dashboard.sign_in("/devices")
     row = dashboard.page.get_by_test_id("devices").locator(f"tr[data-serial='{dashboard.stack.serial}']")
     expect(row.get_by_test_id("link-state")).to_have_text("linked")
+
+
+def test_the_design_page_shows_the_feasible_region(dashboard: Dashboard) -> None:
+    dashboard.sign_in("/design")
+    expect(dashboard.page.get_by_test_id("design-region")).to_be_visible()
