@@ -14,9 +14,10 @@ from benchmarks import (  # noqa: E402
     bench_pulley_ratio,
     bench_recording,
     bench_simulator,
+    bench_web,
 )
 
-BENCHMARKS = (bench_pulley_ratio, bench_simulator, bench_bridge, bench_recording, bench_ingest)
+BENCHMARKS = (bench_pulley_ratio, bench_simulator, bench_bridge, bench_recording, bench_ingest, bench_web)
 
 
 def main() -> None:
