@@ -99,6 +99,7 @@ def test_an_authenticated_viewer_gets_telemetry_at_no_more_than_50_hz(
 ) -> None:
     with client.websocket_connect(_live(session_id), headers=viewer_headers) as ws:
         assert ws.receive_json()["type"] == "hello"
+        window_start_s = time.monotonic()
         publisher = threading.Thread(target=_publish_for, args=(app, device.id, 1.0))
         publisher.start()
         frames, strides = [], []
@@ -107,12 +108,14 @@ def test_an_authenticated_viewer_gets_telemetry_at_no_more_than_50_hz(
                 frames.append(message)
             elif message["type"] == "stride":
                 strides.append(message)
+        window_s = time.monotonic() - window_start_s
         publisher.join()
     times = [frame["t"] for frame in frames]
     assert len(frames) >= 10
     assert times == sorted(times)
-    rate_hz = (len(frames) - 1) / (times[-1] - times[0])
-    assert rate_hz <= LIVE_RATE_HZ * 1.1
+    # Every frame was sent inside the wall-clock window; at most one per 1/LIVE_RATE_HZ (plus the first).
+    # (Rates from device time would overcount when a loaded machine publishes slower than real time.)
+    assert len(frames) <= window_s * LIVE_RATE_HZ + 1
     assert set(frames[-1]["values"]) == {
         "time_s",
         "gait_phase",
