@@ -17,7 +17,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import viser
-from starlette.websockets import WebSocket, WebSocketDisconnect
+from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed
 from websockets.typing import Subprotocol
@@ -100,10 +100,11 @@ async def relay(websocket: WebSocket, port: int) -> None:
                 task.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
         del pending
-    try:
-        await websocket.close()
-    except RuntimeError:
-        pass  # the browser already left
+    if WebSocketState.DISCONNECTED not in (websocket.client_state, websocket.application_state):
+        try:
+            await websocket.close()
+        except (RuntimeError, OSError, WebSocketDisconnect, ConnectionClosed):
+            pass  # the browser left while we closed
 
 
 async def _browser_to_viser(websocket: WebSocket, upstream: ClientConnection) -> None:

@@ -352,3 +352,10 @@ def test_replay_recovers_a_recording_cut_short_by_a_crash_first(
     assert 0 < answered.json()["frames"] < 100
     assert store.is_complete(running_session_id)  # recovered in place, as the export would
     app.state.viewer3d.replaying.done.wait(timeout=30.0)
+
+
+def test_the_logo_visers_page_fetches_from_the_site_root_is_served(client: TestClient) -> None:
+    logo = client.get("/logo.svg")
+    assert logo.status_code == 200
+    assert logo.headers["content-type"].startswith("image/svg+xml")
+    assert b"<svg" in logo.content

@@ -37,6 +37,19 @@ from server.viewer3d.scene import Viewer3D
 logger = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/viewer3d", tags=["viewer3d"])
+root_router = APIRouter(include_in_schema=False)
+"""Files Viser's page asks for by absolute path (outside ``/api/v1``); public, like any site's logo."""
+
+
+@root_router.get("/logo.svg")
+def viser_logo() -> Response:
+    """Viser's client always fetches ``/logo.svg`` from the site root, even with the logo hidden."""
+    found = client_file("logo.svg")
+    if found is None:
+        raise NotFoundError("file", "logo.svg")
+    content, media_type = found
+    return Response(content, media_type=media_type, headers={"Cache-Control": "public, max-age=86400"})
+
 
 CLOSE_POLICY = 1008
 
