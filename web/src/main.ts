@@ -3,9 +3,12 @@ import "uplot/dist/uPlot.min.css";
 import "./style.css";
 import { get, setUnauthorizedHandler, type User } from "./api/client";
 import { h } from "./dom";
+import { designPage } from "./pages/design";
 import { devicesPage } from "./pages/devices";
 import { loginPage } from "./pages/login";
 import { patientsPage } from "./pages/patients";
+import { reportPage } from "./pages/report";
+import { sessionPage } from "./pages/session";
 import { matchRoute, navigate, type Page, type Route } from "./router";
 import { frame } from "./ui/layout";
 
@@ -13,11 +16,17 @@ export const ROUTES: readonly Route[] = [
   { name: "login", pattern: "/login" },
   { name: "patients", pattern: "/patients" },
   { name: "devices", pattern: "/devices" },
+  { name: "design", pattern: "/design" },
+  { name: "session", pattern: "/sessions/:id" },
+  { name: "report", pattern: "/sessions/:id/report" },
 ];
 
 const PAGES: Record<string, Page> = {
   patients: patientsPage,
   devices: devicesPage,
+  design: designPage,
+  session: sessionPage,
+  report: reportPage,
 };
 
 /** Which navigation tab a screen belongs to. */
