@@ -318,7 +318,9 @@ def optimize(
     j_min = min(float(fine.j[best]), j_polished)
     argmin = polished if j_polished < fine.j[best] else grid_best
 
-    region_mask = fine.j <= j_min + REGION_TOLERANCE
+    # The region is what the fine grid resolves: where the valley is narrower than a grid step, the polished
+    # J* lies more than the tolerance below every grid point, and the region is then the best grid points.
+    region_mask = fine.j <= max(j_min, float(fine.j[best])) + REGION_TOLERANCE
     rows, cols = np.nonzero(region_mask)
     region = OptimalRegion(
         gamma_a=(float(fine.gamma_a[rows.min()]), float(fine.gamma_a[rows.max()])),

@@ -5,6 +5,7 @@ import pytest
 
 from cowalk.actuator import ActuatorLimits
 from cowalk.cable_differential import PulleyRatios
+from cowalk.design_spec import design_load
 from cowalk.pulley_ratio import (
     OptimizationResult,
     cost_landscape,
@@ -99,3 +100,14 @@ def test_minimum_is_no_worse_than_a_dense_random_search() -> None:
     limits = ActuatorLimits(speed_limit_rad_s=7.49)
     best = min(evaluate(PulleyRatios(a, b), limits=limits).j for a, b in samples)
     assert optimize(limits=limits).j_min <= best + 1e-9
+
+
+def test_a_valley_narrower_than_the_grid_still_gives_a_region_holding_the_best_grid_point() -> None:
+    # A light user on a very slow actuator: Nelder-Mead finds J* below every grid point by more than the
+    # tolerance (a valley narrower than the fine step); the region once came out empty and raised.
+    result = optimize(load=design_load(mass_kg=20.0), limits=ActuatorLimits(speed_limit_rad_s=3.0))
+    region = result.optimal_region
+    assert region.n_points >= 1
+    assert region.gamma_a[0] <= result.chosen.ratios.gamma_a <= region.gamma_a[1]
+    assert region.gamma_b[0] <= result.chosen.ratios.gamma_b <= region.gamma_b[1]
+    assert result.j_min <= result.chosen.j
