@@ -9,14 +9,16 @@ from __future__ import annotations
 
 import json
 import re
+import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import httpx
 import pytest
 from mcap.reader import make_reader
-from playwright.sync_api import Page, expect
+from playwright.sync_api import Locator, Page, expect
+from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
 from cowalk import can_layout as lay
 from cowalk_cli.demo import DemoStack
@@ -27,6 +29,7 @@ pytestmark = pytest.mark.e2e
 
 WALK_TIMEOUT_S = 60.0
 LIVENESS_S = 30.0
+ACK_TRY_MS = 3_000
 BLOCK_TOPICS = {"/joints", "/pulleys", "/feet", "/torso_gait"}
 NEW_ASSIST_LEFT_PCT = 90
 
@@ -63,6 +66,22 @@ def _wait_for_charts_to_move(page: Page) -> None:
         }""",
         arg=[last_t, draws],
     )
+
+
+def _acknowledge(banner: Locator, alarm: Locator, acknowledged: Callable[[], bool]) -> None:
+    """Press the alarm's Acknowledge as a therapist would: unfold the banner ("+N more": more severe or
+    newer alarms come first, and may arrive meanwhile) until the alarm shows, then press it."""
+    deadline = time.monotonic() + LIVENESS_S
+    while not acknowledged():
+        assert time.monotonic() < deadline, "the alarm could not be acknowledged"
+        folded = banner.get_by_role("button", expanded=False)
+        if folded.is_visible():
+            folded.click()
+        try:
+            alarm.first.get_by_test_id("ack-alarm").click(timeout=ACK_TRY_MS)
+        except PlaywrightTimeoutError:
+            continue
+        until(acknowledged, LIVENESS_S, fail=False)
 
 
 def _session_id(page: Page) -> int:
@@ -156,6 +175,9 @@ def test_a_live_session_runs_changes_assistance_raises_an_alarm_and_stops(
         for test_id in ("chart-angles-right", "chart-angles-left", "chart-pulley-ts", "chart-joint-ts"):
             expect(page.get_by_test_id(test_id)).to_be_visible()
         expect(page.get_by_test_id("charts")).to_have_attribute("data-stale", "false")
+        expect(page.get_by_test_id("link-ws")).to_have_attribute("data-state", "open")
+        expect(page.get_by_test_id("link-server")).to_have_attribute("data-state", "connected")
+        expect(page.get_by_test_id("link-device")).to_have_attribute("data-state", "operational")
         _wait_for_charts_to_move(page)
         page.wait_for_function(
             "() => parseInt(document.querySelector('[data-testid=stride-count]')?.textContent ?? '') > 0"
@@ -183,26 +205,36 @@ def test_a_live_session_runs_changes_assistance_raises_an_alarm_and_stops(
         applied = api.get(f"/sessions/{session}").json()["applied"]
         assert abs(applied["assistance_left_pct"] - NEW_ASSIST_LEFT_PCT) < 0.5  # what the device read back
 
+        # A complete stride per leg before the faults (the buses going down ends the walk), so the
+        # session has a report to open at the end.
+        until(lambda: api.get(f"/sessions/{session}/report").status_code == 200, WALK_TIMEOUT_S)
+
         stack.device.faults.drive_over_temperature("right", lay.DRIVE_A_NODE_ID)
         banner = page.get_by_test_id("alarm-banner")
         hot = banner.get_by_test_id("alarm").filter(has_text="too hot")
         expect(hot).not_to_have_count(0)
-        folded = banner.get_by_role("button", expanded=False)  # "N more alarms…": more severe ones first
-        if folded.is_visible():
-            folded.click()
-        expect(hot.first).to_be_visible()
         dashboard.shot("alarm")
         stack.device.faults.drive_over_temperature("right", lay.DRIVE_A_NODE_ID, hot=False)
-        hot.first.get_by_test_id("ack-alarm").click()
-        expect(hot.locator("[data-testid=ack-alarm]:enabled")).to_have_count(0)
 
         def over_temperature_acknowledged() -> bool:
             alarms = api.get("/alarms", params={"session_id": session}).json()["data"]
             hot_alarms = [a for a in alarms if a["code"] == lay.EMCY_DRIVE_OVER_TEMPERATURE]
             return bool(hot_alarms) and all(a["acknowledged_at"] is not None for a in hot_alarms)
 
-        until(over_temperature_acknowledged, LIVENESS_S)
+        _acknowledge(banner, hot, over_temperature_acknowledged)
+        expect(hot.locator("[data-testid=ack-alarm]:enabled")).to_have_count(0)
         _wait_for_charts_to_move(page)  # the wearer walks on, the charts with them
+
+        for bus in stack.device.bus_names:  # both CAN buses down: nothing new reaches the screen
+            stack.device.faults.drop_bus(bus)
+        expect(page.get_by_test_id("charts")).to_have_attribute("data-stale", "true")
+        expect(page.get_by_test_id("link-device")).to_have_attribute("data-state", "lost")
+        dashboard.shot("buses-down")
+        for bus in stack.device.bus_names:
+            stack.device.faults.drop_bus(bus, dropped=False)
+        expect(page.get_by_test_id("link-device")).to_have_attribute("data-state", "operational")
+        expect(page.get_by_test_id("charts")).to_have_attribute("data-stale", "false")
+        _wait_for_charts_to_move(page)
 
         page.get_by_test_id("stop").click()
         expect(page.get_by_test_id("session-state")).to_have_text("STOPPED")
