@@ -32,6 +32,13 @@ FloatArray = npt.NDArray[np.float64]
 REGION_TOLERANCE = 1e-3
 """A ratio pair belongs to the optimal region when its J is within this of J*."""
 TIE_TOLERANCE = 1e-3
+TIE_BREAK_TEXT = (
+    "among ratio pairs with J within 1e-3 of J*: first the smallest worse-pulley load "
+    "max(|nu_a|inf, |nu_b|inf) (within 1e-3), then the smallest peak normalised pulley speed"
+)
+"""The tie-break in words, for reports of a result (CLI, API)."""
+PAPER_RATIOS = PulleyRatios(1.88, 0.67)
+"""The paper's optimum (§II.C); the device was built with 1.86 / 0.64 (``cable_differential``)."""
 """Tie-break step 1 keeps the region points whose worse-pulley load is within this of the lowest."""
 COARSE_STEP = 0.01
 """Grid step of the first scan, over ``GAMMA_RANGE``."""

@@ -10,15 +10,18 @@ from typing import Any
 from cowalk.actuator import PULLEY_SPEED_LIMIT_RAD_S, PULLEY_TORQUE_LIMIT_NM, ActuatorLimits
 from cowalk.cable_differential import PulleyRatios
 from cowalk.design_spec import DESIGN_ASSIST_FRACTION, DESIGN_MASS_KG, design_load, design_spec
-from cowalk.pulley_ratio import OptimizationResult, RatioEvaluation, evaluate, optimize
+from cowalk.pulley_ratio import (
+    PAPER_RATIOS,
+    TIE_BREAK_TEXT,
+    OptimizationResult,
+    RatioEvaluation,
+    evaluate,
+    optimize,
+)
 from cowalk_cli.design_plot import draw_design_figure
 from cowalk_cli.output import print_json, print_table, progress
 
 JSON_DECIMALS = 6
-TIE_BREAK_TEXT = (
-    "among ratio pairs with J within 1e-3 of J*: first the smallest worse-pulley load "
-    "max(|nu_a|inf, |nu_b|inf) (within 1e-3), then the smallest peak normalised pulley speed"
-)
 
 
 def positive_float(text: str) -> float:
@@ -156,7 +159,7 @@ def optimization_payload(result: OptimizationResult) -> dict[str, Any]:
             },
             "chosen": evaluation_payload(result.chosen),
             "tie_break": TIE_BREAK_TEXT,
-            "paper_point_in_region": region.contains(PulleyRatios(1.88, 0.67)),
+            "paper_point_in_region": region.contains(PAPER_RATIOS),
             "built_point_in_region": region.contains(PulleyRatios()),
         }
     )

@@ -20,6 +20,8 @@ from cowalk.cable_differential import PulleyRatios
 from cowalk.design_spec import DESIGN_ASSIST_FRACTION, DESIGN_MASS_KG, DesignLoad, design_load
 from cowalk.pulley_ratio import (
     GAMMA_RANGE,
+    PAPER_RATIOS,
+    TIE_BREAK_TEXT,
     OptimalRegion,
     PulleyLoad,
     RatioEvaluation,
@@ -45,7 +47,6 @@ FloatArray = npt.NDArray[np.float64]
 
 router = APIRouter(prefix="/design", tags=["design"])
 
-PAPER_RATIOS = PulleyRatios(1.88, 0.67)
 """The optimum the paper reports (Fig. 5)."""
 LANDSCAPE_RANGE = (0.05, 4.0)
 """γ window of the landscape sent for display (the optimiser scans ``GAMMA_RANGE`` itself)."""
@@ -57,10 +58,6 @@ ZOOM_MARGIN = 0.15
 """Least margin (ratio units) around the optimal region's bounding box in the zoomed landscape."""
 DECIMALS = 4
 CACHE_SIZE = 32
-TIE_BREAK_TEXT = (
-    "among ratio pairs with J within 1e-3 of J*: first the smallest worse-pulley load "
-    "max(|nu_a|inf, |nu_b|inf) (within 1e-3), then the smallest peak normalised pulley speed"
-)
 
 _optimiser_lock = threading.Lock()
 
