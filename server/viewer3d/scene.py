@@ -203,10 +203,9 @@ class OrthosisScene:
         return self._nodes[name]
 
     def _build(self) -> None:
-        # Embedded in the session screen's small frame: controls folded away, no share button.
-        self._server.gui.configure_theme(
-            control_layout="collapsible", control_width="small", show_share_button=False
-        )
+        # Embedded in the session screen's small frame: controls folded away. (Hiding the share button
+        # makes Viser 0.2.23's page throw React error #300 when its frame unloads.)
+        self._server.gui.configure_theme(control_layout="collapsible", control_width="small")
         scene = self._server.scene
         scene.set_up_direction("+z")
         scene.add_grid("/ground", width=4.0, height=4.0, cell_size=0.25, plane="xy")
