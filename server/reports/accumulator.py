@@ -145,6 +145,8 @@ class StrideAccumulator:
         self._legs: dict[str, _LegState] = {}
         self._last_time_s: float | None = None
         self.samples_seen = 0
+        self.strides_incomplete = 0
+        """Strides left out because a signal was not measured (NaN: a bus or node was silent) in them."""
 
     def _layout(self, block: SampleBlock) -> None:
         index = block.index
@@ -202,6 +204,11 @@ class StrideAccumulator:
 
     def _close_stride(self, leg: _LegState, end_s: float) -> None:
         rows = np.concatenate(leg.tail)
+        if not np.isfinite(rows).all():
+            # Part of the stride was not measured: it cannot be averaged, and the next one is not contiguous.
+            self.strides_incomplete += 1
+            leg.after_gap = True
+            return
         signals = _stride_signals(rows, self.ratios)
         strikes = np.array([leg.start_s, end_s])
         time_s = rows[:, 0]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
@@ -122,6 +123,22 @@ def test_a_gap_in_device_time_drops_only_the_strides_it_cuts() -> None:
     full = complete.snapshot().legs["left"].matrices
     for matrix in gapped.snapshot().legs["left"].matrices:
         assert np.min(np.max(np.abs(full - matrix), axis=(1, 2))) == 0.0
+
+
+def test_strides_with_unmeasured_samples_are_left_out_and_the_report_stays_valid_json() -> None:
+    rows = simulated_samples(N_SAMPLES).copy()
+    silent = (rows[:, 0] >= 10.0) & (rows[:, 0] < 10.5)  # the left bus was down: its columns not measured
+    rows[np.ix_(silent, [i for i, name in enumerate(COLUMNS) if name.startswith("left_")])] = np.nan
+    complete, holed = StrideAccumulator(), StrideAccumulator()
+    for block in blocks(simulated_samples(N_SAMPLES), 50):
+        complete.add(block)
+    for block in blocks(rows, 50):
+        holed.add(block)
+    assert holed.strides_incomplete >= 1
+    assert holed.strides["left"] == complete.strides["left"] - holed.strides_incomplete
+    assert holed.strides["right"] == complete.strides["right"]
+    body = report_json(holed.report())
+    json.dumps(body, allow_nan=False)  # what the API sends: a NaN would be a 500
 
 
 def test_a_30_minute_sessions_report_holds_every_stride_of_both_legs() -> None:
