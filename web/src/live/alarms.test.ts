@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { alarmLine, bannerAlarms } from "./alarms";
+import { alarmLine, bannerAlarms, foldedLabel, keyedOrder } from "./alarms";
 
 const alarm = (id: number, severity: string, raised: string, extra: object = {}) => ({
   id,
@@ -20,6 +20,57 @@ describe("bannerAlarms", () => {
       alarm(5, "info", "2026-01-01T13:00:00Z"),
     ]);
     expect(shown.map((a) => a.id)).toEqual([2, 3, 1, 5]);
+  });
+});
+
+describe("keyedOrder", () => {
+  const ids = (xs: readonly { id: number }[]) => xs.map((a) => a.id);
+
+  it("lists the first load as given, every alarm added", () => {
+    const fresh = [alarm(2, "critical", "t"), alarm(3, "warning", "t"), alarm(1, "warning", "t")];
+    const diff = keyedOrder([], fresh);
+    expect(ids(diff.order)).toEqual([2, 3, 1]);
+    expect(diff.added).toEqual([2, 3, 1]);
+    expect(diff.removed).toEqual([]);
+  });
+
+  it("keeps shown alarms in place even when a more severe or newer one arrives, which joins at the end", () => {
+    const diff = keyedOrder([3, 1], [alarm(9, "critical", "t"), alarm(3, "warning", "t"), alarm(1, "warning", "t")]);
+    expect(ids(diff.order)).toEqual([3, 1, 9]);
+    expect(diff.added).toEqual([9]);
+    expect(diff.removed).toEqual([]);
+  });
+
+  it("drops alarms the server no longer lists and closes the gap without reordering the rest", () => {
+    const diff = keyedOrder([5, 3, 1, 7], [alarm(1, "warning", "t"), alarm(7, "info", "t"), alarm(5, "critical", "t")]);
+    expect(ids(diff.order)).toEqual([5, 1, 7]);
+    expect(diff.removed).toEqual([3]);
+    expect(diff.added).toEqual([]);
+  });
+
+  it("hands back the fresh objects (updated text or cleared state) for kept ids", () => {
+    const cleared = alarm(4, "warning", "t", { cleared_at: "2026-01-01T10:00:05Z" });
+    const diff = keyedOrder([4], [cleared]);
+    expect(diff.order[0]).toBe(cleared);
+  });
+
+  it("lists a duplicated id once", () => {
+    const diff = keyedOrder([2, 2], [alarm(2, "info", "t"), alarm(2, "info", "t"), alarm(6, "info", "t"), alarm(6, "info", "t")]);
+    expect(ids(diff.order)).toEqual([2, 6]);
+    expect(diff.added).toEqual([6]);
+  });
+
+  it("empties when everything is acknowledged", () => {
+    const diff = keyedOrder([1, 2], []);
+    expect(diff.order).toEqual([]);
+    expect(diff.removed).toEqual([1, 2]);
+  });
+});
+
+describe("foldedLabel", () => {
+  it("counts the folded alarms and says how many of them are critical", () => {
+    expect(foldedLabel([alarm(1, "warning", "t"), alarm(2, "info", "t")])).toBe("+2 more");
+    expect(foldedLabel([alarm(1, "critical", "t"), alarm(2, "info", "t"), alarm(3, "critical", "t")])).toBe("+3 more, 2 critical");
   });
 });
 

@@ -1,5 +1,6 @@
 /**
- * The alarms banner's content: unacknowledged alarms of the session, most severe then newest first, each in
+ * The alarms banner's content: unacknowledged alarms of the session, most severe then newest first on the first
+ * load, then in a stable order (`keyedOrder`: shown alarms keep their places, new ones join at the end), each in
  * plain words (what, how urgent, since when, whether the device reports it gone).
  */
 
@@ -44,4 +45,49 @@ export function alarmLine(alarm: AlarmLike, timeText: (iso: string) => string): 
   const since = timeText(alarm.raised_at);
   const cleared = alarm.cleared_at ? "; the device reports it cleared" : "";
   return `${SEVERITY_WORD[severityOf(alarm)]} — ${text} (since ${since}${cleared})`;
+}
+
+/**
+ * The banner's order after a reload, keyed by alarm id: the alarms already listed keep their places (minus
+ * those gone: acknowledged, or no longer listed by the server), the new ones come after them in `fresh`'s
+ * order. So a shown alarm never moves down and never folds behind "+N more" because of a reload; a new
+ * one joins at the end.
+ */
+export interface KeyedOrder<T> {
+  /** What to list, in order. */
+  order: T[];
+  /** Ids new in this reload (their items are created). */
+  added: number[];
+  /** Ids listed before and gone now (their items are removed). */
+  removed: number[];
+}
+
+export function keyedOrder<T extends { id: number }>(previous: readonly number[], fresh: readonly T[]): KeyedOrder<T> {
+  const byId = new Map<number, T>();
+  for (const alarm of fresh) if (!byId.has(alarm.id)) byId.set(alarm.id, alarm);
+  const order: T[] = [];
+  const removed: number[] = [];
+  const kept = new Set<number>();
+  for (const id of previous) {
+    const alarm = byId.get(id);
+    if (alarm === undefined || kept.has(id)) {
+      if (alarm === undefined) removed.push(id);
+      continue;
+    }
+    kept.add(id);
+    order.push(alarm);
+  }
+  const added: number[] = [];
+  for (const alarm of byId.values()) {
+    if (kept.has(alarm.id)) continue;
+    added.push(alarm.id);
+    order.push(alarm);
+  }
+  return { order, added, removed };
+}
+
+/** The fold button's words for the alarms behind it: "+3 more", "+3 more, 1 critical". */
+export function foldedLabel(folded: readonly AlarmLike[]): string {
+  const critical = folded.filter((a) => severityOf(a) === "critical").length;
+  return critical > 0 ? `+${folded.length} more, ${critical} critical` : `+${folded.length} more`;
 }

@@ -1,10 +1,12 @@
 /**
  * The alarms banner: the session's unacknowledged alarms in plain words, severity colours, each with an
- * Acknowledge button (`POST /alarms/{id}/ack`). Reloaded on live alarm events and on a slow poll.
+ * Acknowledge button (`POST /alarms/{id}/ack`). Reloaded on live alarm events and on a slow poll; a reload
+ * updates the list in place, keyed by alarm id (`keyedOrder`): the item and button of an alarm that stays are
+ * the same DOM nodes in the same place, new alarms are appended, acknowledged ones removed.
  */
 import { get, post, type Alarm } from "../../api/client";
-import { h, replaceChildren } from "../../dom";
-import { alarmLine, bannerAlarms, severityOf, type AlarmLike } from "../../live/alarms";
+import { h } from "../../dom";
+import { alarmLine, bannerAlarms, foldedLabel, keyedOrder, severityOf, type AlarmLike } from "../../live/alarms";
 import { notice } from "../../ui/layout";
 
 /** Alarms listed before the rest fold under "N more" (the banner must not push the charts off the tablet). */
@@ -15,13 +17,24 @@ const timeText = (iso: string): string => {
   return Number.isNaN(date.getTime()) ? "?" : date.toLocaleTimeString();
 };
 
+interface BannerItem {
+  element: HTMLElement;
+  text: HTMLElement;
+  ack: HTMLButtonElement;
+  alarm: AlarmLike | null;
+}
+
 export class AlarmsBanner {
   readonly element: HTMLElement;
   private readonly list: HTMLElement;
   private readonly message: HTMLElement;
   private readonly more: HTMLButtonElement;
   private readonly ackAll: HTMLButtonElement;
+  /** Listed alarm ids, in list order (`keyedOrder`). */
   private shown: number[] = [];
+  private readonly items = new Map<number, BannerItem>();
+  /** Alarms whose acknowledgement is on its way (their buttons stay disabled across reloads). */
+  private readonly pending = new Set<number>();
   private unfolded = false;
   private loading: Promise<void> | null = null;
   private again = false;
@@ -70,55 +83,79 @@ export class AlarmsBanner {
     return this.loading;
   }
 
-  private render(alarms: (Alarm & AlarmLike)[]): void {
+  private render(fresh: (Alarm & AlarmLike)[]): void {
     this.message.replaceChildren();
-    this.element.hidden = alarms.length === 0;
-    this.shown = alarms.map((a) => a.id);
-    this.ackAll.hidden = alarms.length < 2 || !this.canAcknowledge();
-    this.ackAll.textContent = `Acknowledge all ${alarms.length}`;
-    this.element.dataset["count"] = String(alarms.length);
-    const worst = alarms[0] ? severityOf(alarms[0]) : "info";
-    this.element.className = `alarm-banner worst-${worst}`;
-    replaceChildren(
-      this.list,
-      alarms.map((alarm) => {
-        const severity = severityOf(alarm);
-        const ack = h(
-          "button",
-          { type: "button", class: "ack", "data-testid": "ack-alarm", disabled: !this.canAcknowledge() },
-          "Acknowledge",
-        );
-        ack.addEventListener("click", () => void this.acknowledge(alarm.id, ack));
-        return h(
-          "li",
-          { class: `alarm severity-${severity}${alarm.cleared_at ? " cleared" : ""}`, "data-testid": "alarm", "data-alarm-id": String(alarm.id) },
-          h("span", { class: "alarm-text" }, alarmLine(alarm, timeText)),
-          ack,
-        );
-      }),
-    );
+    const { order, removed } = keyedOrder(this.shown, fresh);
+    for (const id of removed) {
+      this.items.get(id)?.element.remove();
+      this.items.delete(id);
+    }
+    const canAck = this.canAcknowledge();
+    for (const alarm of order) {
+      let item = this.items.get(alarm.id);
+      if (!item) {
+        item = this.item(alarm.id);
+        this.items.set(alarm.id, item);
+        this.list.append(item.element); // new alarms join at the end: shown ones do not move
+      }
+      const className = `alarm severity-${severityOf(alarm)}${alarm.cleared_at ? " cleared" : ""}`;
+      if (item.element.className !== className) item.element.className = className;
+      const line = alarmLine(alarm, timeText);
+      if (item.text.textContent !== line) item.text.textContent = line;
+      item.ack.disabled = !canAck || this.pending.has(alarm.id);
+      item.alarm = alarm;
+    }
+    this.shown = order.map((a) => a.id);
+    if (order.length === 0) this.unfolded = false;
+    this.element.hidden = order.length === 0;
+    this.ackAll.hidden = order.length < 2 || !canAck;
+    this.ackAll.textContent = `Acknowledge all ${order.length}`;
+    this.element.dataset["count"] = String(order.length);
+    const worst = order.some((a) => severityOf(a) === "critical") ? "critical" : order.some((a) => severityOf(a) === "warning") ? "warning" : "info";
+    const bannerClass = `alarm-banner worst-${worst}`;
+    if (this.element.className !== bannerClass) this.element.className = bannerClass;
     this.fold();
   }
 
+  /** One alarm's list item; its text, class and button state are filled in by `render`. */
+  private item(id: number): BannerItem {
+    const ack = h("button", { type: "button", class: "ack", "data-testid": "ack-alarm" }, "Acknowledge");
+    ack.addEventListener("click", () => void this.acknowledge(id, ack));
+    const text = h("span", { class: "alarm-text" });
+    const element = h("li", { "data-testid": "alarm", "data-alarm-id": String(id) }, text, ack);
+    return { element, text, ack, alarm: null };
+  }
+
   private fold(): void {
-    const items = Array.from(this.list.children) as HTMLElement[];
-    items.forEach((item, i) => (item.hidden = !this.unfolded && i >= SHOWN_FOLDED));
-    const folded = items.length - SHOWN_FOLDED;
-    this.more.hidden = folded <= 0;
-    this.more.textContent = this.unfolded ? "Show fewer" : `+${folded} more`;
+    const folded: AlarmLike[] = [];
+    this.shown.forEach((id, i) => {
+      const item = this.items.get(id)!;
+      const hidden = !this.unfolded && i >= SHOWN_FOLDED;
+      if (item.element.hidden !== hidden) item.element.hidden = hidden;
+      if (i >= SHOWN_FOLDED && item.alarm) folded.push(item.alarm);
+    });
+    this.more.hidden = folded.length === 0;
+    this.more.textContent = this.unfolded ? "Show fewer" : foldedLabel(folded);
     this.more.setAttribute("aria-expanded", String(this.unfolded));
   }
 
   private async acknowledgeAll(): Promise<void> {
     this.ackAll.disabled = true;
     const failed: string[] = [];
-    for (const id of this.shown) {
+    const ids = [...this.shown];
+    for (const id of ids) {
+      this.pending.add(id);
+      const ack = this.items.get(id)?.ack;
+      if (ack) ack.disabled = true;
+    }
+    for (const id of ids) {
       try {
         await post(`/alarms/${id}/ack`);
       } catch (error) {
         failed.push(`#${id}: ${(error as Error).message}`);
       }
     }
+    for (const id of ids) this.pending.delete(id);
     this.ackAll.disabled = false;
     await this.reload();
     if (failed.length) this.message.replaceChildren(notice(`Not acknowledged: ${failed.join("; ")}`, "error"));
@@ -126,12 +163,15 @@ export class AlarmsBanner {
 
   private async acknowledge(id: number, button: HTMLButtonElement): Promise<void> {
     button.disabled = true;
+    this.pending.add(id);
     try {
       await post(`/alarms/${id}/ack`);
+      this.pending.delete(id);
       await this.reload();
     } catch (error) {
+      this.pending.delete(id);
       this.message.replaceChildren(notice(`Acknowledging failed: ${(error as Error).message}`, "error"));
-      button.disabled = false;
+      button.disabled = !this.canAcknowledge();
     }
   }
 }
