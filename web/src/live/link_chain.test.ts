@@ -30,7 +30,8 @@ describe("link chain", () => {
 
   it("bridge ↔ device from the nodes' heartbeat states in the bridge's status", () => {
     const linked = serverLink(open, "connected");
-    expect(deviceLink(linked, operational, 500)).toMatchObject({ state: "operational", kind: "ok" });
+    expect(deviceLink(linked, operational, 500)).toMatchObject({ state: "operational", kind: "ok", text: "2 CAN nodes operational" });
+    expect(deviceLink(linked, operational.slice(0, 1), 500).text).toBe("1 CAN node operational");
     expect(deviceLink(linked, [...operational, { bus: "left", node: 3, state: "lost" }], 500)).toMatchObject({
       state: "lost",
       kind: "bad",

@@ -7,6 +7,7 @@
  *
  * All pure: the page feeds in what it saw and when (ms, `performance.now()`), and shows what comes out.
  */
+import { counted } from "./plural";
 
 /** No message for this long (ms) marks the view stale; the server sends a heartbeat every second. */
 export const STALE_AFTER_MS = 3000;
@@ -78,7 +79,7 @@ export function deviceLink(
   if (other.length > 0) {
     return { state: "degraded", kind: "warn", text: `${other.map((n) => `${n.bus} node ${n.node} ${n.state}`).join(", ")}` };
   }
-  return { state: "operational", kind: "ok", text: `${nodes.length} CAN nodes operational` };
+  return { state: "operational", kind: "ok", text: `${counted(nodes.length, "CAN node")} operational` };
 }
 
 export interface StaleInput {

@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { summaryRows } from "./summary";
+import { summaryRows, summarySection } from "./summary";
 import type { JointJson, PulleyJson, ReportJson } from "./report_types";
 
 const flat = { mean: [0], sd: [0] };
@@ -68,5 +68,14 @@ describe("summaryRows", () => {
     expect(a!.rmsErrorDeg).toBeNull();
     expect(a!.peakMeanTorqueNm).toBe(8.09);
     expect(b!.withinLimits).toBe(false);
+  });
+});
+
+describe("summarySection", () => {
+  it("counts each leg's strides in words that agree with the number", () => {
+    const text = summarySection({ ...report, strides: { right: 1, left: 2 } }).querySelector(".strides")!.textContent;
+    expect(text).toContain("Right leg: 1 stride");
+    expect(text).not.toContain("1 strides");
+    expect(text).toContain("Left leg: 2 strides");
   });
 });

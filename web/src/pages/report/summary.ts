@@ -1,6 +1,7 @@
 /** The report's figures as a table: strides per leg, RMS errors, peaks against the actuator limits. */
 import { fixed, h } from "../../dom";
 import { DEG_PER_RAD } from "../../charts/band";
+import { noun } from "../../live/plural";
 import { capitalised, JOINTS, LEGS, PULLEYS, type ReportJson } from "./report_types";
 
 export interface SummaryRow {
@@ -59,7 +60,7 @@ export function summaryRows(report: ReportJson): SummaryRow[] {
 
 export function summarySection(report: ReportJson): HTMLElement {
   const strides = (leg: "right" | "left") =>
-    h("span", { class: "stride-count" }, `${capitalised(leg)} leg: `, h("strong", { "data-testid": `report-strides-${leg}` }, String(report.strides[leg] ?? 0)), " strides");
+    h("span", { class: "stride-count" }, `${capitalised(leg)} leg: `, h("strong", { "data-testid": `report-strides-${leg}` }, String(report.strides[leg] ?? 0)), ` ${noun(report.strides[leg] ?? 0, "stride")}`);
   const head = ["Part", "RMS total error (°)", "RMS compliance error (°)", "Peak torque (N·m)", "Peak mean torque (N·m)", "Peak torque vs limit", "Peak speed (rad/s)", "Peak speed vs q̇_lim", "Within limits"];
   const body = summaryRows(report).map((row) =>
     h(
