@@ -94,14 +94,30 @@ export class SessionHeader {
   }
 
   private sayTimer: number | undefined;
+  /** The session state shown now (null until the session is loaded). */
+  private shownState: string | null = null;
+  /** The state the message under the header describes: it is cleared once the session leaves that state. */
+  private messageState: string | null = null;
 
-  /** A line under the header; information fades after a while, errors stay until the next message. */
-  say(text: string, kind: "info" | "error" = "info"): void {
+  /**
+   * A line under the header; information fades after a while, errors stay until the next message.
+   * `aboutState`: the session state the message describes (an action's outcome): when the session moves to
+   * another state, the message no longer holds and is cleared.
+   */
+  say(text: string, kind: "info" | "error" = "info", aboutState: string | null = null): void {
     window.clearTimeout(this.sayTimer);
+    this.messageState = aboutState;
     this.message.textContent = text;
     this.message.className = `notice session-message ${kind}`;
     this.message.setAttribute("role", kind === "error" ? "alert" : "status");
-    if (kind === "info") this.sayTimer = window.setTimeout(() => (this.message.textContent = ""), 8000);
+    if (kind === "info") this.sayTimer = window.setTimeout(() => this.clearMessage(), 8000);
+  }
+
+  private clearMessage(): void {
+    window.clearTimeout(this.sayTimer);
+    this.messageState = null;
+    this.message.textContent = "";
+    this.message.className = "notice session-message";
   }
 
   destroy(): void {
@@ -109,6 +125,8 @@ export class SessionHeader {
   }
 
   setSession(session: Session, user: User | null): void {
+    this.shownState = session.state;
+    if (this.messageState !== null && this.messageState !== session.state) this.clearMessage();
     this.state.textContent = session.state;
     this.state.className = `pill state-pill state-${session.state.toLowerCase()}`;
     const mine = user !== null && session.controller_id === user.id;
@@ -153,10 +171,10 @@ export class SessionHeader {
     button.disabled = true;
     try {
       const session = await post<Session>(`/sessions/${this.sessionId}/${action}`);
-      this.say(`${label}: done, the session is ${session.state}.`);
+      this.say(`${label}: done, the session is ${session.state}.`, "info", session.state);
       this.onChanged(session);
     } catch (error) {
-      this.say(`${label} refused: ${(error as Error).message}`, "error");
+      this.say(`${label} refused: ${(error as Error).message}`, "error", this.shownState);
       button.disabled = false;
     }
   }
