@@ -1,6 +1,7 @@
 /**
  * The session report (`#/sessions/:id/report`): the paper's Fig. 9 and Fig. 10 for this session, their
  * figures as a table, the settings timeline and the alarms; export of the recording and a 3D replay.
+ * While the session records it refreshes itself every 10 s (`auto_refresh.ts`); Refresh reloads at once.
  */
 import { API, get, type Alarm, type Patient, type Session, type SettingChange } from "../../api/client";
 import { h } from "../../dom";
@@ -11,6 +12,7 @@ import { notice } from "../../ui/layout";
 import { alarmsSection } from "./alarms";
 import { fig10Section } from "./fig10";
 import { fig9Section } from "./fig9";
+import { autoRefresh, refreshesItself, REPORT_REFRESH_MS } from "./auto_refresh";
 import { reportMessage } from "./message";
 import { replayControl } from "./replay";
 import type { ReportJson } from "./report_types";
@@ -44,58 +46,91 @@ function exportLink(id: number, session: Session | null): HTMLElement {
 
 export function reportPage(root: HTMLElement, params: Params): () => void {
   const id = Number(params["id"]);
-  const charts = new ChartSet();
+  let charts = new ChartSet();
   let gone = false;
-  const load = async () => {
-    charts.destroy();
-    root.replaceChildren(h("p", { class: "muted" }, "Loading the report…"));
-    const [session, report, changes, alarms] = await Promise.allSettled([
-      get<Session>(`/sessions/${id}`),
-      get<ReportJson>(`/sessions/${id}/report`),
-      get<{ data: SettingChange[] }>(`/sessions/${id}/settings/changes`),
-      get<{ data: Alarm[]; count: number }>(`/alarms?session_id=${id}&limit=${ALARMS_SHOWN}`),
-    ]);
-    if (gone) return;
-    const sessionValue = session.status === "fulfilled" ? session.value : null;
-    const patient = sessionValue ? await get<Patient>(`/patients/${sessionValue.patient_id}`).catch(() => null) : null;
-    if (gone) return;
-    const replay = replayControl(id);
-    const refresh = h("button", { type: "button", onclick: () => void load() }, "Refresh");
-    const draws: (() => void)[] = [];
-    const parts: (HTMLElement | null)[] = [
-      header(id, sessionValue, patient),
-      h("div", { class: "row report-actions" }, h("a", { class: "button-link", href: `#/sessions/${id}` }, "Session screen"), exportLink(id, sessionValue), replay.button, refresh),
-      session.status === "rejected" ? notice(`The session could not be loaded: ${(session.reason as Error).message}`, "error") : null,
-      replay.panel,
-    ];
-    if (report.status === "fulfilled") {
-      const fig9 = fig9Section(report.value, charts);
-      const fig10 = fig10Section(report.value, charts);
-      parts.push(summarySection(report.value), fig9.section, fig10.section);
-      draws.push(fig9.draw, fig10.draw);
-    } else {
-      parts.push(h("p", { class: "notice report-message", role: "status", "data-testid": "report-message" }, reportMessage(report.reason)));
+  // The page's frame is made once and only its contents are swapped on a refresh: the 3D replay's frame is
+  // never moved (a moved iframe reloads), the scroll position stays.
+  const replay = replayControl(id);
+  const refreshButton = h("button", { type: "button", "data-testid": "report-refresh", onclick: () => void refresher.now() }, "Refresh");
+  const refreshNote = h("span", { class: "muted report-refreshed", "data-testid": "report-refreshed", role: "status" });
+  const headerSlot = h("div");
+  const exportSlot = h("span");
+  const sessionMessage = h("div");
+  const body = h("div", { class: "report-body" });
+  const page = h(
+    "div",
+    { class: "report" },
+    headerSlot,
+    h("div", { class: "row report-actions" }, h("a", { class: "button-link", href: `#/sessions/${id}` }, "Session screen"), exportSlot, replay.button, refreshButton, refreshNote),
+    sessionMessage,
+    replay.panel,
+    body,
+  );
+  let shown = false;
+
+  /** Reads everything, then swaps the contents in one go (no flash of "Loading…" on a refresh); resolves to the session's state. */
+  const load = async (): Promise<string | null> => {
+    if (!shown) root.replaceChildren(h("p", { class: "muted" }, "Loading the report…"));
+    refreshButton.disabled = true;
+    try {
+      const [session, report, changes, alarms] = await Promise.allSettled([
+        get<Session>(`/sessions/${id}`),
+        get<ReportJson>(`/sessions/${id}/report`),
+        get<{ data: SettingChange[] }>(`/sessions/${id}/settings/changes`),
+        get<{ data: Alarm[]; count: number }>(`/alarms?session_id=${id}&limit=${ALARMS_SHOWN}`),
+      ]);
+      if (gone) return null;
+      const sessionValue = session.status === "fulfilled" ? session.value : null;
+      const patient = sessionValue ? await get<Patient>(`/patients/${sessionValue.patient_id}`).catch(() => null) : null;
+      if (gone) return null;
+      const next = new ChartSet();
+      const draws: (() => void)[] = [];
+      const auto = refreshesItself(sessionValue?.state);
+      const parts: HTMLElement[] = [];
+      if (report.status === "fulfilled") {
+        const fig9 = fig9Section(report.value, next);
+        const fig10 = fig10Section(report.value, next);
+        parts.push(summarySection(report.value), fig9.section, fig10.section);
+        draws.push(fig9.draw, fig10.draw);
+      } else {
+        parts.push(h("p", { class: "notice report-message", role: "status", "data-testid": "report-message" }, reportMessage(report.reason, auto)));
+      }
+      if (changes.status === "fulfilled") {
+        const end = sessionValue?.stopped_at ? Date.parse(sessionValue.stopped_at) / 1000 : Date.now() / 1000;
+        const timeline = timelineSection(changes.value.data, end, next);
+        parts.push(timeline.section);
+        draws.push(timeline.draw);
+      } else {
+        parts.push(h("section", { class: "card", "data-testid": "settings-timeline" }, h("h2", {}, "Settings timeline"), notice((changes.reason as Error).message, "error")));
+      }
+      parts.push(
+        alarms.status === "fulfilled"
+          ? alarmsSection(alarms.value.data, alarms.value.count)
+          : h("section", { class: "card", "data-testid": "report-alarms" }, h("h2", {}, "Alarms"), notice((alarms.reason as Error).message, "error")),
+      );
+      const scrollY = window.scrollY;
+      headerSlot.replaceChildren(header(id, sessionValue, patient));
+      exportSlot.replaceChildren(exportLink(id, sessionValue));
+      sessionMessage.replaceChildren(...(session.status === "rejected" ? [notice(`The session could not be loaded: ${(session.reason as Error).message}`, "error")] : []));
+      refreshNote.textContent = `Updated ${new Date().toLocaleTimeString()}${auto ? `; updates every ${REPORT_REFRESH_MS / 1000} s while the session records` : ""}`;
+      body.replaceChildren(...parts);
+      if (!shown) root.replaceChildren(page);
+      charts.destroy();
+      charts = next;
+      // Charts size themselves to their containers, so they are drawn once the page is laid out.
+      for (const draw of draws) draw();
+      if (shown && window.scrollY !== scrollY) window.scrollTo(window.scrollX, scrollY);
+      shown = true;
+      return sessionValue?.state ?? null;
+    } finally {
+      refreshButton.disabled = false;
     }
-    if (changes.status === "fulfilled") {
-      const end = sessionValue?.stopped_at ? Date.parse(sessionValue.stopped_at) / 1000 : Date.now() / 1000;
-      const timeline = timelineSection(changes.value.data, end, charts);
-      parts.push(timeline.section);
-      draws.push(timeline.draw);
-    } else {
-      parts.push(h("section", { class: "card", "data-testid": "settings-timeline" }, h("h2", {}, "Settings timeline"), notice((changes.reason as Error).message, "error")));
-    }
-    parts.push(
-      alarms.status === "fulfilled"
-        ? alarmsSection(alarms.value.data, alarms.value.count)
-        : h("section", { class: "card", "data-testid": "report-alarms" }, h("h2", {}, "Alarms"), notice((alarms.reason as Error).message, "error")),
-    );
-    root.replaceChildren(h("div", { class: "report" }, parts));
-    // Charts size themselves to their containers, so they are drawn once the page is laid out.
-    for (const draw of draws) draw();
   };
-  void load();
+  const refresher = autoRefresh(load);
+  void refresher.now();
   return () => {
     gone = true;
+    refresher.stop();
     charts.destroy();
   };
 }
