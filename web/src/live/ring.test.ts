@@ -55,6 +55,24 @@ describe("SampleRing", () => {
     expect(x).toEqual([]);
   });
 
+  it("gives times relative to an offset and the extent of the values written", () => {
+    const ring = new SampleRing(4, 2);
+    for (let i = 0; i < 6; i++) ring.push(i, [i, i === 4 ? NaN : -i]); // wraps: rows 2..5 held
+    const x: number[] = [];
+    const ys: (number | null)[][] = [[], []];
+    const extent = { min: NaN, max: NaN };
+    expect(ring.copyWindow(3, [0, 1], [1, 2], x, ys, 5, extent)).toBe(3);
+    expect(x).toEqual([-2, -1, 0]);
+    expect(ys).toEqual([
+      [3, 4, 5],
+      [-6, null, -10],
+    ]);
+    expect(extent).toEqual({ min: -10, max: 5 });
+    ring.pushBreak(6);
+    expect(ring.copyWindow(6, [0], [1], x, [ys[0]!], 6, extent)).toBe(1);
+    expect(extent).toEqual({ min: Infinity, max: -Infinity }); // a break row only: no values
+  });
+
   it("refuses mismatched column, scale and output counts and a bad size", () => {
     const ring = new SampleRing(4, 2);
     expect(() => ring.copyWindow(0, [0, 1], [1], [], [[], []])).toThrow(RangeError);

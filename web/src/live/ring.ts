@@ -103,8 +103,10 @@ export class SampleRing {
   }
 
   /**
-   * Unrolls the rows with time ≥ `fromS` into `outX` and `outYs[k]` (column `columns[k]` times `scale[k]`),
-   * NaN as null, and sets the arrays' lengths to the count written. Returns that count.
+   * Unrolls the rows with time ≥ `fromS` into `outX` (time − `offsetS`: 0 keeps device time, the newest
+   * time gives "seconds before now") and `outYs[k]` (column `columns[k]` times `scale[k]`), NaN as null,
+   * and sets the arrays' lengths to the count written. Returns that count. `extent`, when given, receives
+   * the smallest and largest value written to any `outYs` (±Infinity when none).
    *
    * The output arrays are the caller's and reused frame after frame: in steady state (the window holding
    * about the same number of rows) nothing is allocated.
@@ -115,6 +117,8 @@ export class SampleRing {
     scale: readonly number[],
     outX: number[],
     outYs: (number | null)[][],
+    offsetS = 0,
+    extent?: ValueExtent,
   ): number {
     if (outYs.length !== columns.length || scale.length !== columns.length) {
       throw new RangeError(`${columns.length} columns need as many scales and output arrays`);
@@ -122,16 +126,38 @@ export class SampleRing {
     const start = this.firstIndexAtOrAfter(fromS);
     const n = this.size - start;
     const cap = this.capacity;
-    for (let i = 0; i < n; i++) {
-      const slot = this.slot(start + i);
-      outX[i] = this.times[slot]!;
-      for (let k = 0; k < columns.length; k++) {
-        const v = this.columns[columns[k]! * cap + slot]!;
-        outYs[k]![i] = Number.isNaN(v) ? null : v * scale[k]!;
+    let low = Infinity;
+    let high = -Infinity;
+    const first = n > 0 ? this.slot(start) : 0;
+    for (let k = 0; k < columns.length; k++) {
+      const out = outYs[k]!;
+      const base = columns[k]! * cap;
+      const factor = scale[k]!;
+      for (let i = 0, slot = first; i < n; i++, slot = slot + 1 === cap ? 0 : slot + 1) {
+        const v = this.columns[base + slot]!;
+        if (Number.isNaN(v)) {
+          out[i] = null;
+          continue;
+        }
+        const y = v * factor;
+        out[i] = y;
+        if (y < low) low = y;
+        if (y > high) high = y;
       }
+      out.length = n;
     }
+    for (let i = 0, slot = first; i < n; i++, slot = slot + 1 === cap ? 0 : slot + 1) outX[i] = this.times[slot]! - offsetS;
     outX.length = n;
-    for (const out of outYs) out.length = n;
+    if (extent) {
+      extent.min = low;
+      extent.max = high;
+    }
     return n;
   }
+}
+
+/** Smallest and largest of a set of values (`copyWindow`'s `extent`). */
+export interface ValueExtent {
+  min: number;
+  max: number;
 }

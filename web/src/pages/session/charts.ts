@@ -2,7 +2,8 @@
  * The session screen's live charts and their draw loop.
  *
  * Two uPlot charts (right leg, left leg), each hip and knee angle, desired (dashed) and actual, in degrees,
- * over the last `WINDOW_S` of device time; two torque–speed planes (pulleys, joints) over the last
+ * over the last `WINDOW_S` of device time (x: seconds before the newest sample, a fixed scale, so uPlot does
+ * not recompute its axes per frame; y: a fixed range widened in 10° steps); two torque–speed planes (pulleys, joints) over the last
  * `TRAIL_S`. A `requestAnimationFrame` loop redraws only when new telemetry arrived (`markDirty`), copying the
  * ring into arrays it reuses every frame. The container carries `data-stale`, `data-draws` and `data-last-t`
  * (newest plotted device time, s) for tests, and the loop keeps `window.__cowalkSessionPerf` (see
@@ -11,8 +12,9 @@
 import uPlot from "uplot";
 import { h } from "../../dom";
 import { angleColumns, DEG_PER_RAD, jointChannels, LEGS, pulleyChannels, type Leg } from "../../live/channels";
+import { angleRangeDeg } from "../../live/angle_range";
 import { newPerf, recordDraw, type SessionPerf } from "../../live/perf";
-import type { SampleRing } from "../../live/ring";
+import type { SampleRing, ValueExtent } from "../../live/ring";
 import { TRAIL_S } from "../../live/torque_speed";
 import { TorqueSpeedPlot } from "./torque_speed_plot";
 
@@ -23,12 +25,8 @@ const HIP = "#1f6feb";
 const KNEE = "#d4731a";
 const ANGLE_SCALE = [DEG_PER_RAD, DEG_PER_RAD, DEG_PER_RAD, DEG_PER_RAD];
 
-/** Degrees shown at least (hip and knee in walking stay inside), widened in 10° steps when data leaves it. */
-function angleRange(_u: uPlot, min: number | null, max: number | null): [number, number] {
-  const low = min === null || !Number.isFinite(min) ? -30 : Math.min(-30, Math.floor(min / 10) * 10);
-  const high = max === null || !Number.isFinite(max) ? 80 : Math.max(80, Math.ceil(max / 10) * 10);
-  return [low, high];
-}
+/** The x axis: seconds before the newest sample ("now"), a fixed scale that slides with the data. */
+const secondsAgo = (_u: uPlot, splits: number[]) => splits.map((s) => (Math.abs(s) < 1e-9 ? "now" : `−${Math.abs(s).toFixed(0)} s`));
 
 interface AngleChart {
   leg: Leg;
@@ -38,11 +36,16 @@ interface AngleChart {
   x: number[];
   ys: (number | null)[][];
   data: uPlot.AlignedData;
+  /** The y range shown (degrees) and the data's extent of the last frame, reused frame after frame. */
+  range: { low: number; high: number };
+  next: { low: number; high: number };
+  extent: ValueExtent;
 }
 
 function angleChart(leg: Leg, host: HTMLElement, width: number, height: number): AngleChart {
   const x: number[] = [];
   const ys: (number | null)[][] = [[], [], [], []];
+  const range = { low: -30, high: 80 };
   const data = [x, ...ys] as unknown as uPlot.AlignedData;
   const series = (label: string, stroke: string, desired: boolean): uPlot.Series => ({
     label,
@@ -59,9 +62,12 @@ function angleChart(leg: Leg, host: HTMLElement, width: number, height: number):
       pxAlign: false,
       cursor: { show: false },
       legend: { show: false },
-      scales: { x: { time: false, auto: false }, y: { auto: true, range: angleRange } },
+      scales: {
+        x: { time: false, auto: false, range: () => [-WINDOW_S, 0] },
+        y: { auto: false, range: () => [range.low, range.high] },
+      },
       axes: [
-        { size: 30, values: (_u, splits) => splits.map((s) => s.toFixed(0)), stroke: "#5b6675", grid: { stroke: "#eaeef2" } },
+        { size: 30, values: secondsAgo, stroke: "#5b6675", grid: { stroke: "#eaeef2" } },
         { size: 44, label: "°", labelSize: 14, stroke: "#5b6675", grid: { stroke: "#eaeef2" } },
       ],
       series: [
@@ -75,7 +81,8 @@ function angleChart(leg: Leg, host: HTMLElement, width: number, height: number):
     data,
     host,
   );
-  return { leg, plot, host, columns: angleColumns(leg), x, ys, data };
+  plot.setScale("x", { min: -WINDOW_S, max: 0 });
+  return { leg, plot, host, columns: angleColumns(leg), x, ys, data, range, next: { low: -30, high: 80 }, extent: { min: NaN, max: NaN } };
 }
 
 export class LiveCharts {
@@ -88,6 +95,8 @@ export class LiveCharts {
   private dirty = false;
   private frameId = 0;
   private readonly perf: SessionPerf;
+  /** Per chart, its data commit (made once: no closure per frame). */
+  private readonly commits: (() => void)[];
 
   constructor(private readonly ring: SampleRing) {
     this.perf = newPerf();
@@ -122,6 +131,7 @@ export class LiveCharts {
       h("div", { class: "ts-charts" }, this.pulleys.element, this.joints.element),
     );
     LEGS.forEach((leg, i) => this.charts.push(angleChart(leg, hosts[i]!, 600, 170)));
+    this.commits = this.charts.map((chart) => () => chart.plot.setData(chart.data));
     this.observer = new ResizeObserver(() => this.fit());
     this.observer.observe(this.element);
     for (const host of hosts) this.observer.observe(host);
@@ -160,12 +170,22 @@ export class LiveCharts {
     const newest = this.ring.newestTime();
     if (!Number.isFinite(newest)) return;
     const from = newest - WINDOW_S;
-    for (const chart of this.charts) {
-      this.ring.copyWindow(from, chart.columns, ANGLE_SCALE, chart.x, chart.ys);
-      chart.plot.batch(() => {
-        chart.plot.setData(chart.data, false);
-        chart.plot.setScale("x", { min: from, max: newest });
-      });
+    for (let c = 0; c < this.charts.length; c++) {
+      const chart = this.charts[c]!;
+      // x: seconds before the newest sample, so the x scale never changes; y: changes in 10° steps, rarely
+      this.ring.copyWindow(from, chart.columns, ANGLE_SCALE, chart.x, chart.ys, newest, chart.extent);
+      const next = angleRangeDeg(chart.extent.min, chart.extent.max, chart.next);
+      const plot = chart.plot;
+      if (next.low !== chart.range.low || next.high !== chart.range.high) {
+        chart.range.low = next.low;
+        chart.range.high = next.high;
+        plot.batch(() => {
+          plot.setScale("y", { min: next.low, max: next.high });
+          plot.setData(chart.data);
+        });
+      } else {
+        plot.batch(this.commits[c]!);
+      }
     }
     this.pulleys.draw(this.ring, newest - TRAIL_S);
     this.joints.draw(this.ring, newest - TRAIL_S);

@@ -3,7 +3,9 @@
  * points beyond the limits drawn red. Pulleys are normalised (ν, with the ‖ν‖∞ ≤ 1 box, paper Fig. 4);
  * joints are in rad/s and N·m with their torque maxima as dashed lines (paper Fig. 10b).
  *
- * Drawing reads the ring in place (no copies, no per-frame arrays).
+ * Two stacked canvases: the backdrop (frame, labels, limits) is redrawn only when the axis ranges or the size
+ * change; the trails are redrawn per new telemetry, reading the ring in place (no copies, no per-frame
+ * arrays or closures).
  */
 import { h } from "../../dom";
 import type { TorqueSpeedChannel } from "../../live/channels";
@@ -27,12 +29,23 @@ export type PlotKind = "pulley" | "joint";
 
 export class TorqueSpeedPlot {
   readonly element: HTMLElement;
+  /** The axes, limits and labels: redrawn only when the ranges or the size change. */
+  private readonly backdrop: HTMLCanvasElement;
+  private readonly backdropContext: CanvasRenderingContext2D;
+  /** The trails: cleared and redrawn per new telemetry. */
   private readonly canvas: HTMLCanvasElement;
   private readonly host: HTMLElement;
   private readonly context: CanvasRenderingContext2D;
   private width = 0;
   private height = 0;
   private readonly extent = { speed: 0, torque: 0 };
+  /** The ranges of the current frame and the backdrop's (NaN: to be drawn). */
+  private xr = NaN;
+  private yr = NaN;
+  private plotW = 0;
+  private plotH = 0;
+  private backdropXr = NaN;
+  private backdropYr = NaN;
   /** Points beyond the limits in the last drawn trail. */
   outsideCount = 0;
 
@@ -41,9 +54,11 @@ export class TorqueSpeedPlot {
     private readonly channels: readonly TorqueSpeedChannel[],
     testId: string,
   ) {
+    this.backdrop = h("canvas", { class: "ts-canvas ts-backdrop", "aria-hidden": "true" });
+    this.backdropContext = this.backdrop.getContext("2d")!;
     this.canvas = h("canvas", { class: "ts-canvas", role: "img", "aria-label": this.title() });
     this.context = this.canvas.getContext("2d")!;
-    this.host = h("div", { class: "ts-host" }, this.canvas);
+    this.host = h("div", { class: "ts-host" }, this.backdrop, this.canvas);
     const legend = h(
       "div",
       { class: "ts-legend" },
@@ -83,67 +98,55 @@ export class TorqueSpeedPlot {
   /** Sizes the canvas (CSS px × devicePixelRatio). */
   resize(width: number, height: number): void {
     const ratio = window.devicePixelRatio || 1;
-    this.width = Math.max(100, Math.floor(width));
-    this.height = Math.max(100, Math.floor(height));
-    this.canvas.width = Math.round(this.width * ratio);
-    this.canvas.height = Math.round(this.height * ratio);
-    this.canvas.style.width = `${this.width}px`;
-    this.canvas.style.height = `${this.height}px`;
-    this.context.setTransform(ratio, 0, 0, ratio, 0, 0);
+    const w = Math.max(100, Math.floor(width));
+    const hgt = Math.max(100, Math.floor(height));
+    if (w === this.width && hgt === this.height && this.canvas.width === Math.round(w * ratio)) return;
+    this.width = w;
+    this.height = hgt;
+    for (const [canvas, context] of [
+      [this.canvas, this.context],
+      [this.backdrop, this.backdropContext],
+    ] as const) {
+      canvas.width = Math.round(this.width * ratio);
+      canvas.height = Math.round(this.height * ratio);
+      canvas.style.width = `${this.width}px`;
+      canvas.style.height = `${this.height}px`;
+      context.setTransform(ratio, 0, 0, ratio, 0, 0);
+    }
+    this.plotW = this.width - PAD.left - PAD.right;
+    this.plotH = this.height - PAD.top - PAD.bottom;
+    this.backdropXr = NaN; // resizing clears a canvas
   }
 
-  /** Draws the trail of rows with time ≥ `fromS`. */
+  private px(v: number): number {
+    return PAD.left + ((v + this.xr) / (2 * this.xr)) * this.plotW;
+  }
+
+  private py(v: number): number {
+    return PAD.top + ((this.yr - v) / (2 * this.yr)) * this.plotH;
+  }
+
+  /** Draws the trail of rows with time ≥ `fromS` (the backdrop only when the ranges changed). Allocates nothing. */
   draw(ring: SampleRing, fromS: number): void {
+    if (this.width === 0) return;
     const ctx = this.context;
-    const w = this.width;
-    const hgt = this.height;
-    if (w === 0) return;
     const pulley = this.kind === "pulley";
     trailExtent(ring, fromS, this.channels, pulley ? PULLEY_LIMITS : null, this.extent);
-    const xr = pulley ? symmetricRange(this.extent.speed, 1.25, 3, 0.25) : symmetricRange(this.extent.speed, 4, 30, 2);
-    const yr = pulley ? symmetricRange(this.extent.torque, 1.25, 3, 0.25) : symmetricRange(this.extent.torque, 20, 100, 10);
-    const plotW = w - PAD.left - PAD.right;
-    const plotH = hgt - PAD.top - PAD.bottom;
-    const px = (v: number) => PAD.left + ((v + xr) / (2 * xr)) * plotW;
-    const py = (v: number) => PAD.top + ((yr - v) / (2 * yr)) * plotH;
+    this.xr = pulley ? symmetricRange(this.extent.speed, 1.25, 3, 0.25) : symmetricRange(this.extent.speed, 4, 30, 2);
+    this.yr = pulley ? symmetricRange(this.extent.torque, 1.25, 3, 0.25) : symmetricRange(this.extent.torque, 20, 100, 10);
+    if (this.xr !== this.backdropXr || this.yr !== this.backdropYr) this.drawBackdrop();
+    const plotW = this.plotW;
+    const plotH = this.plotH;
 
-    ctx.clearRect(0, 0, w, hgt);
-    this.frame(ctx, xr, yr, px, py, plotW, plotH);
-    if (pulley) {
-      ctx.fillStyle = "rgba(26, 127, 55, 0.07)";
-      ctx.strokeStyle = "#1a7f37";
-      ctx.lineWidth = 1.5;
-      ctx.setLineDash([]);
-      ctx.fillRect(px(-1), py(1), px(1) - px(-1), py(-1) - py(1));
-      ctx.strokeRect(px(-1), py(1), px(1) - px(-1), py(-1) - py(1));
-    } else {
-      ctx.setLineDash([5, 4]);
-      ctx.lineWidth = 1;
-      for (const [max, label] of [
-        [HIP_TORQUE_MAX_NM, "hip max"],
-        [KNEE_TORQUE_MAX_NM, "knee max"],
-      ] as const) {
-        if (max > yr) continue;
-        for (const sign of [1, -1]) {
-          ctx.strokeStyle = "#9a6700";
-          ctx.beginPath();
-          ctx.moveTo(PAD.left, py(sign * max));
-          ctx.lineTo(PAD.left + plotW, py(sign * max));
-          ctx.stroke();
-        }
-        ctx.fillStyle = "#9a6700";
-        ctx.fillText(label, PAD.left + 4, py(max) - 3);
-      }
-      ctx.setLineDash([]);
-    }
-
+    ctx.clearRect(0, 0, this.width, this.height);
     ctx.save();
     ctx.beginPath();
     ctx.rect(PAD.left, PAD.top, plotW, plotH);
     ctx.clip();
     let outside = 0;
     const start = ring.firstIndexAtOrAfter(fromS);
-    for (const ch of this.channels) {
+    for (let c = 0; c < this.channels.length; c++) {
+      const ch = this.channels[c]!;
       const colour = LEG_COLOUR[ch.leg];
       // the trail: a polyline, lifted at every NaN (a gap)
       ctx.strokeStyle = colour;
@@ -157,35 +160,40 @@ export class TorqueSpeedPlot {
           open = false;
           continue;
         }
-        if (open) ctx.lineTo(px(x), py(y));
-        else ctx.moveTo(px(x), py(y));
+        if (open) ctx.lineTo(this.px(x), this.py(y));
+        else ctx.moveTo(this.px(x), this.py(y));
         open = true;
       }
       ctx.stroke();
       ctx.globalAlpha = 1;
-      // beyond the limits: red marks along the trail
+      // beyond the limits: red marks along the trail, in one path
       let newest = -1;
+      ctx.fillStyle = OUTSIDE;
+      ctx.beginPath();
       for (let i = start; i < ring.length; i++) {
         const { x, y } = this.point(ring, i, ch, pulley);
         if (Number.isNaN(x) || Number.isNaN(y)) continue;
         newest = i;
         if (pulley ? outsideBox(x, y) : beyondJointMax(ch.name, y)) {
           outside++;
-          ctx.fillStyle = OUTSIDE;
-          ctx.beginPath();
-          ctx.arc(px(x), py(y), 3.5, 0, 2 * Math.PI);
-          ctx.fill();
+          const cx = this.px(x);
+          const cy = this.py(y);
+          ctx.moveTo(cx + 3.5, cy);
+          ctx.arc(cx, cy, 3.5, 0, 2 * Math.PI);
         }
       }
+      ctx.fill();
       if (newest >= 0) {
         const { x, y } = this.point(ring, newest, ch, pulley);
         const beyond = pulley ? outsideBox(x, y) : beyondJointMax(ch.name, y);
+        const cx = this.px(x);
+        const cy = this.py(y);
         ctx.fillStyle = beyond ? OUTSIDE : colour;
         ctx.strokeStyle = "#fff";
         ctx.lineWidth = 1.5;
         ctx.beginPath();
-        if (this.markOf(ch) === "circle") ctx.arc(px(x), py(y), 6, 0, 2 * Math.PI);
-        else ctx.rect(px(x) - 5.5, py(y) - 5.5, 11, 11);
+        if (this.markOf(ch) === "circle") ctx.arc(cx, cy, 6, 0, 2 * Math.PI);
+        else ctx.rect(cx - 5.5, cy - 5.5, 11, 11);
         ctx.fill();
         ctx.stroke();
       }
@@ -194,6 +202,48 @@ export class TorqueSpeedPlot {
     if (outside !== this.outsideCount) {
       this.outsideCount = outside;
       this.element.dataset["outside"] = String(outside);
+    }
+  }
+
+  /** The frame, zero lines, tick labels, axis titles and limits (the box or the torque maxima) for the current ranges. */
+  private drawBackdrop(): void {
+    const ctx = this.backdropContext;
+    const xr = this.xr;
+    const yr = this.yr;
+    const plotW = this.plotW;
+    const plotH = this.plotH;
+    this.backdropXr = xr;
+    this.backdropYr = yr;
+    ctx.clearRect(0, 0, this.width, this.height);
+    this.frame(ctx, xr, yr, plotW, plotH);
+    if (this.kind === "pulley") {
+      ctx.fillStyle = "rgba(26, 127, 55, 0.07)";
+      ctx.strokeStyle = "#1a7f37";
+      ctx.lineWidth = 1.5;
+      ctx.setLineDash([]);
+      const left = this.px(-1);
+      const top = this.py(1);
+      ctx.fillRect(left, top, this.px(1) - left, this.py(-1) - top);
+      ctx.strokeRect(left, top, this.px(1) - left, this.py(-1) - top);
+    } else {
+      ctx.setLineDash([5, 4]);
+      ctx.lineWidth = 1;
+      for (const [max, label] of [
+        [HIP_TORQUE_MAX_NM, "hip max"],
+        [KNEE_TORQUE_MAX_NM, "knee max"],
+      ] as const) {
+        if (max > yr) continue;
+        for (const sign of [1, -1]) {
+          ctx.strokeStyle = "#9a6700";
+          ctx.beginPath();
+          ctx.moveTo(PAD.left, this.py(sign * max));
+          ctx.lineTo(PAD.left + plotW, this.py(sign * max));
+          ctx.stroke();
+        }
+        ctx.fillStyle = "#9a6700";
+        ctx.fillText(label, PAD.left + 4, this.py(max) - 3);
+      }
+      ctx.setLineDash([]);
     }
   }
 
@@ -208,15 +258,9 @@ export class TorqueSpeedPlot {
     return this.scratch;
   }
 
-  private frame(
-    ctx: CanvasRenderingContext2D,
-    xr: number,
-    yr: number,
-    px: (v: number) => number,
-    py: (v: number) => number,
-    plotW: number,
-    plotH: number,
-  ): void {
+  private frame(ctx: CanvasRenderingContext2D, xr: number, yr: number, plotW: number, plotH: number): void {
+    const px = (v: number) => this.px(v);
+    const py = (v: number) => this.py(v);
     ctx.font = "12px system-ui, sans-serif";
     ctx.strokeStyle = "#d5dbe3";
     ctx.lineWidth = 1;
