@@ -159,6 +159,41 @@ def test_app_start_up_recovers_cut_recordings_and_marks_their_running_sessions_r
     )
 
 
+def test_resuming_a_recovered_session_raises_the_not_recorded_alarm(
+    app: FastAPI,
+    settings: Settings,
+    running_session_id: int,
+    therapist_headers: dict[str, str],
+) -> None:
+    recordings = settings.data_dir / "recordings"
+    app.state.recordings.stop(running_session_id)
+    truncated_recording(recordings / f"session-{running_session_id}.mcap", running_session_id)
+    restarted = create_app(settings, clock=FakeClock())
+    base = f"/api/v1/sessions/{running_session_id}"
+    with TestClient(restarted) as client:
+        paused = client.post(f"{base}/pause", headers=therapist_headers)
+        resumed = client.post(f"{base}/resume", headers=therapist_headers)
+        listed = client.get(
+            "/api/v1/alarms", params={"session_id": running_session_id}, headers=therapist_headers
+        )
+    restarted.state.engine.dispose()
+    assert (paused.status_code, paused.json()["state"]) == (200, "PAUSED")
+    assert (resumed.status_code, resumed.json()["state"]) == (200, "RUNNING")
+    texts = [alarm["text"] for alarm in listed.json()["data"]]
+    assert any("not being recorded" in text and "restarted" in text for text in texts), texts
+
+
+def test_resuming_a_session_that_is_still_recorded_raises_no_alarm(
+    client: TestClient, running_session_id: int, therapist_headers: dict[str, str]
+) -> None:
+    base = f"/api/v1/sessions/{running_session_id}"
+    assert client.post(f"{base}/pause", headers=therapist_headers).status_code == 200
+    assert client.post(f"{base}/resume", headers=therapist_headers).json()["state"] == "RUNNING"
+    params = {"session_id": running_session_id}
+    listed = client.get("/api/v1/alarms", params=params, headers=therapist_headers)
+    assert listed.json()["data"] == []
+
+
 def test_a_recording_that_goes_quiet_is_readable_up_to_its_last_sample_within_two_seconds(
     tmp_path: Path,
 ) -> None:

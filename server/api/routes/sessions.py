@@ -146,10 +146,33 @@ def pause_session(
 
 @router.post("/{session_id}/resume")
 def resume_session(
-    session_id: SessionId, db: SessionDep, clock: ClockDep, sink: CommandSinkDep, user: TherapistUser
+    request: Request,
+    session_id: SessionId,
+    db: SessionDep,
+    clock: ClockDep,
+    sink: CommandSinkDep,
+    user: TherapistUser,
 ) -> SessionPublic:
-    """PAUSED → RUNNING (controller only)."""
-    return _transition(db, clock, sink, user, session_id, SessionAction.RESUME)
+    """PAUSED → RUNNING (controller only).
+
+    A session recovered after a server restart has its recording closed (one file per session): it may go
+    on, but unrecorded, and that is raised as an alarm so nobody believes the rest is in the file.
+    """
+    resumed = _transition(db, clock, sink, user, session_id, SessionAction.RESUME)
+    if not request.app.state.recordings.is_recording(session_id):
+        alarms.raise_server_alarm(
+            db,
+            clock,
+            code=RECORDER_ALARM_CODE,
+            text=(
+                "This session is not being recorded: its recording was closed when the server restarted. "
+                "Stop it and start a new session to record the rest."
+            ),
+            severity=AlarmSeverity.WARNING,
+            device_id=resumed.device_id,
+            session_id=session_id,
+        )
+    return resumed
 
 
 @router.post("/{session_id}/stop")

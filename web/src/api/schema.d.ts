@@ -456,6 +456,9 @@ export interface paths {
         /**
          * Resume Session
          * @description PAUSED → RUNNING (controller only).
+         *
+         *     A session recovered after a server restart has its recording closed (one file per session): it may go
+         *     on, but unrecorded, and that is raised as an alarm so nobody believes the rest is in the file.
          */
         post: operations["resume_session_api_v1_sessions__session_id__resume_post"];
         delete?: never;
