@@ -2,6 +2,7 @@
 
 ``poses`` turns one telemetry sample into segment poses; ``scene.OrthosisScene`` owns a loopback-only
 ``viser.ViserServer`` and moves its nodes (live, from the hub, or replaying a recording);
-``scene.Viewer3D`` is the app's lazy holder; ``proxy`` serves Viser's client build and relays its
-WebSocket so that the browser only ever talks to the authenticated API.
+``scene.Viewer3D`` keeps one scene per session (so no screen ever shows another session's patient),
+started on first use and closed when unwatched (``lifetime``); ``proxy`` serves Viser's client build and
+relays its WebSocket so that the browser only ever talks to the authenticated API.
 """

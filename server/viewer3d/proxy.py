@@ -2,9 +2,10 @@
 
 The files are the ones Viser itself serves (``viser/client/build`` inside the installed package), read from
 disk rather than over HTTP; ``index.html`` loses its Google Analytics tag (no third-party calls from a
-clinical page). The client opens its WebSocket at the page URL without the trailing slash, so the page
-lives at ``.../viewer3d/`` and the WebSocket at ``.../viewer3d``. Subprotocols the browser offers (newer
-Viser clients send ``viser-v<version>``) are offered upstream and the one Viser picks is accepted.
+clinical page). The client opens its WebSocket at the page URL without its query and trailing slash, so a
+session's page lives at ``.../viewer3d/sessions/{id}/`` and its WebSocket at ``.../viewer3d/sessions/{id}``.
+Subprotocols the browser offers (newer Viser clients send ``viser-v<version>``) are offered upstream and
+the one Viser picks is accepted.
 """
 
 from __future__ import annotations

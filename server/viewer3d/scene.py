@@ -1,11 +1,14 @@
-"""``OrthosisScene``: a loopback-only Viser server drawing the orthosis, and ``Viewer3D``, the app's holder.
+"""``OrthosisScene``: a loopback-only Viser server drawing the orthosis; ``Viewer3D``: one scene per session.
 
 Viser's own server has no login and no Origin check, so it binds 127.0.0.1 only; browsers reach it through
-the API's proxy (``server.viewer3d.proxy``). The scene follows one device: a hub subscriber whose
-``on_samples`` keeps only the newest sample (it runs on the device link's thread and must return at once),
-and a worker thread that pushes the poses at most ``UPDATE_RATE_HZ``. ``replay`` animates a recorded
-``SampleBlock`` at its recorded pace instead (live samples are ignored meanwhile); ``Viewer3D.replay``
-does so with a session's recording (``server.viewer3d.recorded``).
+the API's proxy (``server.viewer3d.proxy``). A scene shows one session only: two therapists on two devices
+each see their own patient, and following or replaying one session never moves another session's view
+(``Viewer3D`` keeps a scene per session, each its own Viser server and port). The scene follows one
+device: a hub subscriber whose ``on_samples`` keeps only the newest sample (it runs on the device link's
+thread and must return at once), and a worker thread that pushes the poses at most ``UPDATE_RATE_HZ``.
+``replay`` animates a recorded ``SampleBlock`` at its recorded pace instead (live samples are ignored
+meanwhile); ``Viewer3D.replay`` does so with a session's recording (``server.viewer3d.recorded``). When
+scenes are closed: ``server.viewer3d.lifetime``.
 """
 
 from __future__ import annotations
@@ -16,14 +19,17 @@ import math
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import viser
 
+from server.db.models import SessionState
+from server.errors import ConflictError
 from server.live.hub import FloatArray, SampleBlock, TelemetryHub
+from server.viewer3d.lifetime import SceneUse, idle_scenes, room_for_one
 from server.viewer3d.poses import (
     LEGS,
     PULLEY_A_OFFSET_M,
@@ -38,6 +44,12 @@ from server.viewer3d.recorded import RecordedMotion
 logger = logging.getLogger(__name__)
 
 UPDATE_RATE_HZ = 30.0
+IDLE_S = 60.0
+"""A session's scene no browser watched for this long is closed (started again when next needed)."""
+MAX_SCENES = 8
+"""Scenes (Viser servers) that may run at once."""
+SWEEP_S = 1.0
+"""How often idle scenes are looked for and session states checked, s."""
 LOOPBACK = "127.0.0.1"
 PULLEY_HIP_RADIUS_M = 0.045
 PULLEY_KNEE_RADIUS_M = 0.035
@@ -364,13 +376,13 @@ class OrthosisScene:
 
 @dataclass(frozen=True)
 class SessionReplay:
-    """A recorded session the scene replays (or replayed).
+    """A recorded session its scene replays (or replayed).
 
     Attributes:
         session_id: the session.
         frames: samples shown, in order.
         duration_s: from the first to the last, s.
-        done: set once the last sample was shown (or the replay was replaced or the scene stopped).
+        done: set once the last sample was shown (or the replay was replaced or the scene closed).
     """
 
     session_id: int
@@ -379,73 +391,285 @@ class SessionReplay:
     done: threading.Event
 
 
+SessionStates = Callable[[Collection[int]], Mapping[int, SessionState]]
+"""Looks up sessions' states (blocking, from the database); a session missing from the answer is gone."""
+
+
+class TooManyScenesError(ConflictError):
+    """Every scene the server keeps is watched by a browser: a new one would close a therapist's view."""
+
+
+class ViewerClosedError(ConflictError):
+    """The server is shutting down: its 3D scenes are closed and no new one starts."""
+
+
+@dataclass
+class _Open:
+    """One session's running scene and how it is used."""
+
+    session_id: int
+    device_id: int
+    scene: OrthosisScene
+    last_used_s: float
+    browsers: int = 0
+    live: bool = False
+    replay: SessionReplay | None = None
+
+    def use(self) -> SceneUse:
+        return SceneUse(self.session_id, self.browsers, self.last_used_s)
+
+
+def shows_live(state: SessionState) -> bool:
+    """A stopped session's scene must not follow its device: the next session there is another patient's."""
+    return state is not SessionState.STOPPED
+
+
 class Viewer3D:
-    """The app's single scene, started on first use (``scene()``) and stopped by ``close``.
+    """The app's 3D scenes, one per session (each its own loopback Viser server), started on first use.
+
+    A scene follows its own session's device live unless the session is STOPPED (checked when it is used
+    and every ``sweep_s`` with ``session_states``), and replays only its own session's recording; browsers
+    reach it through ``attach``/``detach``. ``sweep`` (run every ``sweep_s`` on a thread of its own once a
+    scene runs) closes scenes no browser watched for ``idle_s`` (``server.viewer3d.lifetime``), and those of
+    sessions that no longer exist; at most ``max_scenes`` run.
 
     Args:
         hub: the app's telemetry hub.
+        session_states: how to look up session states (None: only the states passed in are known; see
+            ``use_session_states``).
+        idle_s: how long a scene no browser watches is kept, s.
+        max_scenes: how many scenes may run at once.
+        sweep_s: how often the sweeper runs, s (None: never on its own; call ``sweep``).
+        clock: monotonic clock in s (tests move their own).
     """
 
-    def __init__(self, hub: TelemetryHub) -> None:
+    def __init__(
+        self,
+        hub: TelemetryHub,
+        *,
+        session_states: SessionStates | None = None,
+        idle_s: float = IDLE_S,
+        max_scenes: int = MAX_SCENES,
+        sweep_s: float | None = SWEEP_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if idle_s < 0.0 or max_scenes < 1 or (sweep_s is not None and sweep_s <= 0.0):
+            raise ValueError(f"bad 3D viewer limits: idle {idle_s} s, {max_scenes} scenes, sweep {sweep_s} s")
         self._hub = hub
+        self._session_states = session_states
+        self._idle_s = idle_s
+        self._max_scenes = max_scenes
+        self._sweep_s = sweep_s
+        self._clock = clock
         self._lock = threading.Lock()
-        self._scene: OrthosisScene | None = None
-        self._followed: tuple[int, int] | None = None
-        self._replay: SessionReplay | None = None
+        """Guards ``_open`` and the counters in it (held briefly, never while Viser starts or stops)."""
+        self._changing = threading.Lock()
+        """Serialises starting and closing scenes (and whole sweeps), so a caller sees their outcome."""
+        self._open: dict[int, _Open] = {}
+        self._closed = False
+        self._stop_sweeper = threading.Event()
+        self._sweeper: threading.Thread | None = None
 
-    @property
-    def followed(self) -> tuple[int, int] | None:
-        """``(session_id, device_id)`` followed, if any."""
-        return self._followed
-
-    @property
-    def started(self) -> OrthosisScene | None:
-        """The scene if it was started."""
-        return self._scene
-
-    def scene(self) -> OrthosisScene:
-        """The scene, started now if needed (blocking: call it from a worker thread in async code)."""
+    def use_session_states(self, session_states: SessionStates) -> None:
+        """Sets how session states are looked up, if it was not given (the routes pass the app's database)."""
         with self._lock:
-            if self._scene is None:
-                self._scene = OrthosisScene(self._hub)
-                if self._followed is not None:
-                    self._scene.follow(self._followed[1])
-            return self._scene
+            if self._session_states is None:
+                self._session_states = session_states
 
-    def follow(self, session_id: int, device_id: int) -> None:
-        """Selects the session (and so the device) the scene follows, now or once it starts."""
+    # -- what runs -------------------------------------------------------------------------------------
+
+    def scene(self, session_id: int) -> OrthosisScene | None:
+        """The session's running scene, if any (does not start one)."""
         with self._lock:
-            self._followed = (session_id, device_id)
-            if self._scene is not None:
-                self._scene.follow(device_id)
+            found = self._open.get(session_id)
+            return None if found is None else found.scene
 
     @property
-    def replaying(self) -> SessionReplay | None:
-        """The latest replay asked for (check ``done`` to see whether it still runs)."""
-        return self._replay
+    def sessions(self) -> list[int]:
+        """Sessions whose scene runs, in the order they were started."""
+        with self._lock:
+            return list(self._open)
 
-    def replay(self, session_id: int, motion: RecordedMotion) -> SessionReplay:
-        """Replays a session's recorded motion at its recorded pace, starting the scene if needed.
+    def browsers(self, session_id: int) -> int:
+        """Browser WebSockets relayed to the session's scene now."""
+        with self._lock:
+            found = self._open.get(session_id)
+            return 0 if found is None else found.browsers
 
-        Blocking (it may start Viser): call it from a worker thread in async code. Live samples of the
-        followed device are ignored until the replay ends; a newer replay replaces this one.
+    def replaying(self, session_id: int) -> SessionReplay | None:
+        """The session's latest replay (check ``done`` to see whether it still runs), if its scene runs."""
+        with self._lock:
+            found = self._open.get(session_id)
+            return None if found is None else found.replay
+
+    # -- using a scene (blocking: call from a worker thread in async code) ---------------------------------
+
+    def follow(self, session_id: int, device_id: int, state: SessionState) -> OrthosisScene:
+        """The session's scene, started if needed, following its device live unless the session is STOPPED.
+
+        Raises:
+            TooManyScenesError: ``max_scenes`` run and a browser watches every one.
+            ViewerClosedError: after ``close``.
         """
-        scene = self.scene()
-        done = scene.replay(motion.samples, offsets_s=motion.offsets_s)
+        return self._use(session_id, device_id, state).scene
+
+    def replay(
+        self, session_id: int, device_id: int, state: SessionState, motion: RecordedMotion
+    ) -> SessionReplay:
+        """Replays a session's recorded motion in its own scene at its recorded pace (started if needed).
+
+        Live samples are ignored by that scene until the replay ends; a newer replay of the session
+        replaces this one. Other sessions' scenes are not touched.
+
+        Raises:
+            TooManyScenesError: ``max_scenes`` run and a browser watches every one.
+        """
+        opened = self._use(session_id, device_id, state)
+        done = opened.scene.replay(motion.samples, offsets_s=motion.offsets_s)
         replay = SessionReplay(session_id, motion.frames, motion.duration_s, done)
         with self._lock:
-            self._replay = replay
+            previous, opened.replay = opened.replay, replay
+            opened.last_used_s = self._clock()
+        if previous is not None:
+            previous.done.set()
         logger.info(
             "3D viewer replays session %s: %s frames, %.1f s", session_id, replay.frames, replay.duration_s
         )
         return replay
 
-    def close(self) -> None:
-        """Stops the scene if it was started (a replay running ends)."""
+    def attach(self, session_id: int, device_id: int, state: SessionState) -> OrthosisScene:
+        """A browser connects to the session's scene (started if needed): it is not closed until ``detach``.
+
+        Raises:
+            TooManyScenesError: ``max_scenes`` run and a browser watches every one.
+        """
+        return self._use(session_id, device_id, state, browser=True).scene
+
+    def detach(self, session_id: int, scene: OrthosisScene) -> None:
+        """The browser that ``attach`` gave ``scene`` left."""
         with self._lock:
-            scene, self._scene = self._scene, None
-        if scene is not None:
-            scene.close()
-        replay = self._replay
-        if replay is not None:
-            replay.done.set()
+            found = self._open.get(session_id)
+            if found is not None and found.scene is scene and found.browsers > 0:
+                found.browsers -= 1
+                found.last_used_s = self._clock()
+
+    def _use(self, session_id: int, device_id: int, state: SessionState, browser: bool = False) -> _Open:
+        found = self._touch(session_id, device_id, state, browser)
+        if found is not None:
+            return found
+        with self._changing:
+            found = self._touch(session_id, device_id, state, browser)
+            if found is not None:
+                return found
+            with self._lock:
+                if self._closed:
+                    raise ViewerClosedError("the server is shutting down: the 3D view is closed")
+                victims = room_for_one((opened.use() for opened in self._open.values()), self._max_scenes)
+                if victims is None:
+                    raise TooManyScenesError(
+                        f"{len(self._open)} 3D views are open, the most this server keeps, and each is "
+                        "watched: close one to open another"
+                    )
+                closing = [self._open.pop(victim) for victim in victims]
+            for opened in closing:
+                logger.info("3D viewer: closing session %s's scene to make room", opened.session_id)
+                self._close_one(opened)
+            started = _Open(session_id, device_id, OrthosisScene(self._hub), self._clock())
+            with self._lock:
+                self._set_live(started, state)
+                started.browsers = 1 if browser else 0
+                self._open[session_id] = started
+            logger.info("3D viewer: session %s's scene on port %s", session_id, started.scene.port)
+        self._start_sweeper()
+        return started
+
+    def _touch(self, session_id: int, device_id: int, state: SessionState, browser: bool) -> _Open | None:
+        with self._lock:
+            found = self._open.get(session_id)
+            if found is None:
+                return None
+            found.last_used_s = self._clock()
+            if browser:
+                found.browsers += 1
+            self._set_live(found, state, device_id)
+            return found
+
+    @staticmethod
+    def _set_live(opened: _Open, state: SessionState, device_id: int | None = None) -> None:
+        """Follows the session's device or not, as its state says (call with ``_lock`` held)."""
+        moved = device_id is not None and device_id != opened.device_id
+        if moved and device_id is not None:
+            opened.device_id = device_id
+        live = shows_live(state)
+        if live != opened.live or (moved and live):
+            opened.live = live
+            opened.scene.follow(opened.device_id if live else None)
+            logger.info("3D viewer: session %s's scene %s", opened.session_id, "live" if live else "stopped")
+
+    # -- closing ---------------------------------------------------------------------------------------
+
+    def sweep(self) -> list[int]:
+        """Stops following sessions that STOPPED, and closes idle scenes and those of sessions gone.
+
+        Returns:
+            The sessions whose scenes were closed (their Viser servers stopped, ports released).
+        """
+        with self._changing:
+            with self._lock:
+                ids = list(self._open)
+                lookup = self._session_states
+            states: Mapping[int, SessionState] | None = None
+            if ids and lookup is not None:
+                try:
+                    states = lookup(ids)
+                except Exception:
+                    logger.exception("3D viewer: looking up session states failed")
+            with self._lock:
+                now = self._clock()
+                idle = set(idle_scenes((opened.use() for opened in self._open.values()), now, self._idle_s))
+                gone = set() if states is None else {i for i in self._open if i not in states}
+                closing = [self._open.pop(i) for i in list(self._open) if i in idle or i in gone]
+                if states is not None:
+                    for opened in self._open.values():
+                        self._set_live(opened, states[opened.session_id])
+            for opened in closing:
+                reason = "its session is gone" if opened.session_id in gone else "no browser watched it"
+                logger.info("3D viewer: closing session %s's scene (%s)", opened.session_id, reason)
+                self._close_one(opened)
+        return [opened.session_id for opened in closing]
+
+    def _close_one(self, opened: _Open) -> None:
+        opened.scene.close()
+        if opened.replay is not None:
+            opened.replay.done.set()
+
+    def _start_sweeper(self) -> None:
+        if self._sweep_s is None:
+            return
+        with self._lock:
+            if self._sweeper is not None or self._closed:
+                return
+            self._sweeper = threading.Thread(target=self._sweep_forever, name="viewer3d-sweeper", daemon=True)
+        self._sweeper.start()
+
+    def _sweep_forever(self) -> None:
+        assert self._sweep_s is not None
+        while not self._stop_sweeper.wait(self._sweep_s):
+            try:
+                self.sweep()
+            except Exception:
+                logger.exception("3D viewer sweep failed")
+
+    def close(self) -> None:
+        """Stops the sweeper and every scene (replays running end)."""
+        self._stop_sweeper.set()
+        with self._lock:
+            self._closed = True
+            sweeper = self._sweeper
+        if sweeper is not None:
+            sweeper.join(timeout=10.0)
+        with self._changing, self._lock:
+            closing = list(self._open.values())
+            self._open.clear()
+        for opened in closing:
+            self._close_one(opened)

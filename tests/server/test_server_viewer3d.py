@@ -10,8 +10,10 @@ import math
 import re
 import socket
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import httpx
 import msgspec
@@ -22,14 +24,31 @@ from starlette.websockets import WebSocketDisconnect
 
 from cowalk.simulator.orthosis import SimulatedOrthosis
 from cowalk.simulator.telemetry import COLUMNS
+from server.db.models import SessionState
 from server.live.hub import SampleBlock, TelemetryHub
 from server.recording.channels import REVIEW_DECIMATION, column_quantum
 from server.recording.errors import UnreadableRecordingError
 from server.recording.recorder import SessionInfo, SessionRecorder
+from server.viewer3d.lifetime import SceneUse, idle_scenes, room_for_one
 from server.viewer3d.poses import ANKLE_HEIGHT_M, HIP_HALF_WIDTH_M
 from server.viewer3d.recorded import NothingToReplayError, RecordedMotion, recorded_motion
-from server.viewer3d.scene import UPDATE_RATE_HZ, OrthosisScene, Viewer3D
-from tests.server.server_helpers import API, DeviceHandle, Headers, TestClient
+from server.viewer3d.scene import (
+    IDLE_S,
+    UPDATE_RATE_HZ,
+    OrthosisScene,
+    TooManyScenesError,
+    Viewer3D,
+    ViewerClosedError,
+)
+from tests.server.server_helpers import (
+    API,
+    PATIENT,
+    DeviceHandle,
+    Headers,
+    TestClient,
+    new_session,
+    register_device,
+)
 from tests.server.test_server_recording_support import blocks, publish, simulated_samples
 
 LENGTH_M = 0.4
@@ -159,52 +178,118 @@ def test_a_replay_plays_the_recording_at_its_recorded_pace(
     _assert_pose_matches(scene, _row(simulated))
 
 
-def test_the_client_page_needs_a_login(client: TestClient, viewer_headers: Headers, app: FastAPI) -> None:
-    assert client.get(f"{VIEWER}/").status_code == 401
-    assert client.get(f"{VIEWER}/", headers={"Authorization": "Bearer not-a-token"}).status_code == 401
-    page = client.get(f"{VIEWER}/", headers=viewer_headers)
+def _page(session_id: int) -> str:
+    return f"{VIEWER}/sessions/{session_id}/"
+
+
+def _socket(session_id: int) -> str:
+    return f"{VIEWER}/sessions/{session_id}"
+
+
+def _browser_headers(headers: Headers) -> Headers:
+    """What a same-origin browser sends on the Viser WebSocket: the login cookie, its Origin."""
+    token = headers["Authorization"].removeprefix("Bearer ")
+    return {"Origin": "http://testserver", "Cookie": f"cowalk_session={token}"}
+
+
+def _wait_until(condition: Callable[[], bool], what: str, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.005)
+
+
+def _serves(port: int) -> bool:
+    try:
+        return httpx.get(f"http://127.0.0.1:{port}/", timeout=2.0).status_code == 200
+    except httpx.TransportError:
+        return False
+
+
+def test_the_client_page_is_a_sessions_and_needs_a_login(
+    client: TestClient, viewer_headers: Headers, app: FastAPI, session_id: int
+) -> None:
+    page_url = _page(session_id)
+    assert client.get(page_url).status_code == 401
+    assert client.get(page_url, headers={"Authorization": "Bearer not-a-token"}).status_code == 401
+    page = client.get(page_url, headers=viewer_headers)
     assert page.status_code == 200
     assert page.headers["content-type"].startswith("text/html")
     assert "googletagmanager" not in page.text
     script = re.search(r'src="\./(assets/[^"]+\.js)"', page.text)
     assert script is not None
-    asset = client.get(f"{VIEWER}/{script.group(1)}", headers=viewer_headers)
+    asset = client.get(f"{page_url}{script.group(1)}", headers=viewer_headers)
     assert asset.status_code == 200 and asset.headers["content-type"] == "application/javascript"
-    assert client.get(f"{VIEWER}/{script.group(1)}").status_code == 401
-    assert client.get(f"{VIEWER}/%2E%2E/%2E%2E/__init__.py", headers=viewer_headers).status_code == 404
+    assert client.get(f"{page_url}{script.group(1)}").status_code == 401
+    assert client.get(f"{page_url}%2E%2E/%2E%2E/__init__.py", headers=viewer_headers).status_code == 404
     foreign = {**viewer_headers, "Origin": "https://evil.example"}
-    assert client.get(f"{VIEWER}/", headers=foreign).status_code == 403
-    assert app.state.viewer3d.started is not None  # the page started the scene
+    assert client.get(page_url, headers=foreign).status_code == 403
+    assert app.state.viewer3d.sessions == [session_id]  # the page started the session's own scene
+    redirect = client.get(f"{VIEWER}/sessions/{session_id}", headers=viewer_headers, follow_redirects=False)
+    assert redirect.status_code == 307 and redirect.headers["location"].endswith(page_url)
 
 
-def test_the_viser_websocket_refuses_a_foreign_origin_and_a_missing_login(
-    client: TestClient, viewer_headers: Headers
+def test_an_unknown_session_and_no_session_have_no_3d_page(
+    client: TestClient, viewer_headers: Headers, app: FastAPI, session_id: int
 ) -> None:
-    for headers in ({**viewer_headers, "Origin": "https://evil.example"}, {"Origin": "http://testserver"}):
-        with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(VIEWER, headers=headers):
+    assert client.get(_page(999), headers=viewer_headers).status_code == 404
+    assert client.get(f"{_page(999)}index.html", headers=viewer_headers).status_code == 404
+    assert client.get(_page(0), headers=viewer_headers).status_code == 422
+    assert client.post(f"{VIEWER}/follow", json={"session_id": session_id}, headers=viewer_headers).is_success
+    for path in (f"{VIEWER}/", VIEWER):  # no default scene, though one runs: it is another session's
+        answer = client.get(path, headers=viewer_headers, follow_redirects=False)
+        assert answer.status_code == 404 and "sessions/{session_id}" in answer.json()["detail"]
+    assert client.get(f"{VIEWER}/", follow_redirects=False).status_code == 401
+    assert client.get(f"{VIEWER}/index.html", headers=viewer_headers).status_code == 404
+    assert app.state.viewer3d.sessions == [session_id]
+
+
+def test_the_viser_websocket_refuses_a_foreign_origin_a_missing_login_and_an_unknown_session(
+    client: TestClient, viewer_headers: Headers, app: FastAPI, session_id: int
+) -> None:
+    browser = _browser_headers(viewer_headers)
+    refusals = [
+        (_socket(session_id), {**browser, "Origin": "https://evil.example"}, "origin"),
+        (_socket(session_id), {"Origin": "http://testserver"}, "not authenticated"),
+        (_socket(session_id), {**browser, "Cookie": "cowalk_session=not-a-token"}, ""),
+        (_socket(999), browser, "session 999 not found"),
+    ]
+    for path, headers, reason in refusals:
+        with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect(path, headers=headers):
             pass
         assert refused.value.code == 1008
+        assert reason in refused.value.reason
+    assert app.state.viewer3d.sessions == []  # nothing was started for a refused browser
 
 
-def test_the_viser_websocket_is_relayed_for_a_logged_in_same_origin_browser(
-    client: TestClient, viewer_headers: Headers, app: FastAPI
-) -> None:
-    token = viewer_headers["Authorization"].removeprefix("Bearer ")
-    headers = {"Origin": "http://testserver", "Cookie": f"cowalk_session={token}"}
+def _receive_names(ws: Any, wanted: str) -> set[str]:
     names: set[str] = set()
-    with client.websocket_connect(VIEWER, headers=headers, subprotocols=["viser-v0.2.23"]) as ws:
+    for _ in range(50):
+        window = msgspec.msgpack.decode(ws.receive_bytes())  # Viser's msgpack window of messages
+        names |= {str(message.get("name")) for message in window}
+        if wanted in names:
+            break
+    return names
+
+
+def test_the_viser_websocket_is_relayed_to_the_sessions_own_scene(
+    client: TestClient, viewer_headers: Headers, app: FastAPI, session_id: int
+) -> None:
+    viewer: Viewer3D = app.state.viewer3d
+    with client.websocket_connect(
+        _socket(session_id), headers=_browser_headers(viewer_headers), subprotocols=["viser-v0.2.23"]
+    ) as ws:
         # viser 0.2.x picks no subprotocol; the relay accepts whatever Viser picked (newer: viser-v<version>).
         assert ws.accepted_subprotocol is None
-        for _ in range(50):
-            window = msgspec.msgpack.decode(ws.receive_bytes())  # Viser's msgpack window of messages
-            names |= {str(message.get("name")) for message in window}
-            if "/right_shank" in names:
-                break
+        names = _receive_names(ws, "/right_shank")
+        assert viewer.browsers(session_id) == 1
+        scene = viewer.scene(session_id)
+        assert scene is not None and viewer.sessions == [session_id]
     assert {"/torso", "/right_thigh", "/right_shank", "/left_pulley_c", "/left_belts"} <= names
-    assert app.state.viewer3d.started is not None
+    _wait_until(lambda: viewer.browsers(session_id) == 0, "the relay did not let go of the scene")
 
 
-def test_follow_selects_the_sessions_device(
+def test_follow_starts_the_sessions_scene_and_answers_its_page(
     client: TestClient,
     viewer_headers: Headers,
     session_id: int,
@@ -214,12 +299,154 @@ def test_follow_selects_the_sessions_device(
     assert client.post(f"{VIEWER}/follow", json={"session_id": session_id}).status_code == 401
     missing = client.post(f"{VIEWER}/follow", json={"session_id": 999}, headers=viewer_headers)
     assert missing.status_code == 404
+    foreign = {**viewer_headers, "Origin": "https://evil.example"}
+    refused = client.post(f"{VIEWER}/follow", json={"session_id": session_id}, headers=foreign)
+    assert refused.status_code == 403
+    assert app.state.viewer3d.sessions == []
     followed = client.post(f"{VIEWER}/follow", json={"session_id": session_id}, headers=viewer_headers)
     assert followed.status_code == 200, followed.text
-    assert followed.json() == {"session_id": session_id, "device_id": device.id}
-    assert app.state.viewer3d.started is None  # following alone does not start Viser
-    assert client.get(f"{VIEWER}/", headers=viewer_headers).status_code == 200
-    assert app.state.viewer3d.started.device_id == device.id
+    assert followed.json() == {
+        "session_id": session_id,
+        "device_id": device.id,
+        "live": True,
+        "url": _page(session_id),
+    }
+    scene = app.state.viewer3d.scene(session_id)
+    assert scene is not None and scene.device_id == device.id
+    assert client.get(followed.json()["url"], headers=viewer_headers).status_code == 200
+    assert app.state.viewer3d.scene(session_id) is scene  # the page shows the same scene
+
+
+# --- two sessions, two devices -----------------------------------------------------------------------
+
+
+@dataclass
+class Ward:
+    """Two sessions of two patients on two devices, as in a clinic with two therapists."""
+
+    a: int
+    b: int
+    device_a: DeviceHandle
+    device_b: DeviceHandle
+
+
+@pytest.fixture
+def ward(
+    client: TestClient,
+    admin_headers: Headers,
+    therapist_headers: Headers,
+    therapist2_headers: Headers,
+    session_id: int,
+    device: DeviceHandle,
+) -> Ward:
+    device_b = register_device(client, admin_headers, serial="CW2-0002")
+    patient = client.post(f"{API}/patients", json=PATIENT, headers=therapist2_headers)
+    assert patient.status_code == 201, patient.text
+    session_b = new_session(
+        client,
+        therapist2_headers,
+        int(patient.json()["id"]),
+        device_b.id,
+        assistance_left_pct=50.0,
+        assistance_right_pct=50.0,
+        gait_speed_km_h=2.0,
+    )
+    return Ward(session_id, session_b, device, device_b)
+
+
+def _distinct_rows() -> tuple[np.ndarray, np.ndarray]:
+    """One sample for each patient, their knees 0.5 rad apart (so a pose tells whose it is)."""
+    row_a = np.array(simulated_samples(200)[-1])
+    row_b = row_a.copy()
+    for leg in ("right", "left"):
+        row_b[COLUMNS.index(f"{leg}_knee_angle_rad")] += 0.5
+        row_b[COLUMNS.index(f"{leg}_hip_angle_rad")] -= 0.3
+    return row_a, row_b
+
+
+def _show(hub: TelemetryHub, scene: OrthosisScene, device_id: int, row: np.ndarray) -> None:
+    before = scene.pushes
+    hub.publish_samples(device_id, SampleBlock(COLUMNS, row[np.newaxis, :].copy()))
+    _wait_for_push(scene, before)
+
+
+def _as_sample(row: np.ndarray) -> dict[str, float]:
+    return dict(zip(COLUMNS, row.tolist(), strict=True))
+
+
+def _follow(client: TestClient, headers: Headers, session_id: int) -> dict[str, Any]:
+    answer = client.post(f"{VIEWER}/follow", json={"session_id": session_id}, headers=headers)
+    assert answer.status_code == 200, answer.text
+    body: dict[str, Any] = answer.json()
+    return body
+
+
+def test_two_sessions_on_two_devices_each_show_their_own_device_only(
+    client: TestClient, therapist_headers: Headers, therapist2_headers: Headers, app: FastAPI, ward: Ward
+) -> None:
+    viewer: Viewer3D = app.state.viewer3d
+    hub: TelemetryHub = app.state.hub
+    url_a = _follow(client, therapist_headers, ward.a)["url"]
+    url_b = _follow(client, therapist2_headers, ward.b)["url"]
+    assert (url_a, url_b) == (_page(ward.a), _page(ward.b))
+    scene_a, scene_b = viewer.scene(ward.a), viewer.scene(ward.b)
+    assert scene_a is not None and scene_b is not None and scene_a.port != scene_b.port
+    assert (scene_a.device_id, scene_b.device_id) == (ward.device_a.id, ward.device_b.id)
+    assert len(hub.listeners(ward.device_a.id)) == len(hub.listeners(ward.device_b.id)) == 1
+
+    row_a, row_b = _distinct_rows()
+    _show(hub, scene_a, ward.device_a.id, row_a)
+    _show(hub, scene_b, ward.device_b.id, row_b)
+    _assert_pose_matches(scene_a, _as_sample(row_a))
+    _assert_pose_matches(scene_b, _as_sample(row_b))
+
+
+def test_following_another_session_does_not_move_a_browser_watching_the_first(
+    client: TestClient, therapist_headers: Headers, therapist2_headers: Headers, app: FastAPI, ward: Ward
+) -> None:
+    viewer: Viewer3D = app.state.viewer3d
+    hub: TelemetryHub = app.state.hub
+    row_a, row_b = _distinct_rows()
+    url_a = _follow(client, therapist_headers, ward.a)["url"]
+    browser_a = _browser_headers(therapist_headers)
+    with client.websocket_connect(url_a.rstrip("/"), headers=browser_a) as ws:
+        _receive_names(ws, "/right_shank")
+        scene_a = viewer.scene(ward.a)
+        assert scene_a is not None
+        _show(hub, scene_a, ward.device_a.id, row_a)
+
+        _follow(client, therapist2_headers, ward.b)  # therapist B opens their session screen
+        scene_b = viewer.scene(ward.b)
+        assert scene_b is not None and scene_b is not scene_a
+        _show(hub, scene_b, ward.device_b.id, row_b)
+
+        # A's browser is still relayed to A's scene, which still follows A's device only and shows A's pose.
+        assert viewer.browsers(ward.a) == 1 and viewer.browsers(ward.b) == 0
+        assert scene_a.device_id == ward.device_a.id
+        assert len(hub.listeners(ward.device_b.id)) == 1  # B's scene alone
+        _assert_pose_matches(scene_a, _as_sample(row_a))
+        _assert_pose_matches(scene_b, _as_sample(row_b))
+
+
+def test_a_stopped_sessions_scene_no_longer_follows_its_device(
+    client: TestClient,
+    therapist_headers: Headers,
+    app: FastAPI,
+    device: DeviceHandle,
+    running_session_id: int,
+) -> None:
+    viewer: Viewer3D = app.state.viewer3d
+    assert _follow(client, therapist_headers, running_session_id)["live"] is True
+    scene = viewer.scene(running_session_id)
+    assert scene is not None and scene.device_id == device.id
+    stopped = client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers)
+    assert stopped.status_code == 200, stopped.text
+    viewer.sweep()  # what the sweeper does every second
+    # The next session on this device is another patient's: the stopped session's scene must not show it.
+    assert scene.device_id is None
+    assert viewer.scene(running_session_id) is scene  # still shown (its last pose), just not live
+    again = _follow(client, therapist_headers, running_session_id)
+    assert again["live"] is False and scene.device_id is None
 
 
 # --- replaying a recorded session -------------------------------------------------------------------
@@ -296,20 +523,25 @@ def test_replay_plays_a_stopped_sessions_recording_at_its_pace_and_refuses_while
     paused = client.post(f"{API}/sessions/{running_session_id}/pause", headers=therapist_headers)
     assert paused.status_code == 200, paused.text
     assert _replay(client, viewer_headers, running_session_id).status_code == 409  # still recorded
-    assert app.state.viewer3d.started is None  # nothing was started for a refused replay
+    assert app.state.viewer3d.sessions == []  # nothing was started for a refused replay
 
     stopped = client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers)
     assert stopped.status_code == 200
     start = time.monotonic()
     answered = _replay(client, viewer_headers, running_session_id)
     assert answered.status_code == 200, answered.text
-    assert answered.json() == {"session_id": running_session_id, "frames": 100, "duration_s": 1.98}
-    replay = app.state.viewer3d.replaying
+    assert answered.json() == {
+        "session_id": running_session_id,
+        "frames": 100,
+        "duration_s": 1.98,
+        "url": _page(running_session_id),
+    }
+    replay = app.state.viewer3d.replaying(running_session_id)
     assert replay is not None and replay.session_id == running_session_id
     assert replay.done.wait(timeout=replay.duration_s + 30.0)
     assert time.monotonic() - start >= replay.duration_s  # paced by the recording, not pushed at once
     viewer: Viewer3D = app.state.viewer3d
-    scene = viewer.started
+    scene = viewer.scene(running_session_id)
     assert scene is not None
     _wait_for_push(scene, scene.pushes - 1)
     last = rows[(100 - 1) * REVIEW_DECIMATION]
@@ -351,7 +583,7 @@ def test_replay_recovers_a_recording_cut_short_by_a_crash_first(
     assert answered.status_code == 200, answered.text
     assert 0 < answered.json()["frames"] < 100
     assert store.is_complete(running_session_id)  # recovered in place, as the export would
-    app.state.viewer3d.replaying.done.wait(timeout=30.0)
+    app.state.viewer3d.replaying(running_session_id).done.wait(timeout=30.0)
 
 
 def test_the_logo_visers_page_fetches_from_the_site_root_is_served(client: TestClient) -> None:
@@ -359,3 +591,159 @@ def test_the_logo_visers_page_fetches_from_the_site_root_is_served(client: TestC
     assert logo.status_code == 200
     assert logo.headers["content-type"].startswith("image/svg+xml")
     assert b"<svg" in logo.content
+
+
+def test_replaying_one_session_leaves_another_sessions_live_scene_alone(
+    client: TestClient,
+    app: FastAPI,
+    therapist_headers: Headers,
+    therapist2_headers: Headers,
+    viewer_headers: Headers,
+    ward: Ward,
+) -> None:
+    viewer: Viewer3D = app.state.viewer3d
+    hub: TelemetryHub = app.state.hub
+    assert client.post(f"{API}/sessions/{ward.a}/start", headers=therapist_headers).status_code == 200
+    rows = simulated_samples(REPLAY_SAMPLES)
+    publish(hub, ward.device_a.id, rows)
+    assert app.state.recordings.wait_idle(ward.a)
+    assert client.post(f"{API}/sessions/{ward.a}/stop", headers=therapist_headers).status_code == 200
+    _follow(client, therapist2_headers, ward.b)
+    scene_b = viewer.scene(ward.b)
+    assert scene_b is not None
+    _row_a, row_b = _distinct_rows()
+    _show(hub, scene_b, ward.device_b.id, row_b)
+
+    answered = _replay(client, viewer_headers, ward.a)
+    assert answered.status_code == 200, answered.text
+    assert answered.json()["url"] == _page(ward.a)
+    scene_a = viewer.scene(ward.a)
+    assert scene_a is not None and scene_a is not scene_b and scene_a.device_id is None
+    assert viewer.replaying(ward.b) is None
+    later_b = row_b.copy()
+    later_b[COLUMNS.index("right_knee_angle_rad")] += 0.2
+    _show(hub, scene_b, ward.device_b.id, later_b)  # B goes on live while A replays
+    replay = viewer.replaying(ward.a)
+    assert replay is not None and replay.done.wait(timeout=replay.duration_s + 30.0)
+    _wait_for_push(scene_a, scene_a.pushes - 1)
+    last = rows[(100 - 1) * REVIEW_DECIMATION]
+    _assert_pose_matches_within(scene_a, dict(zip(COLUMNS, last.tolist(), strict=True)), 1e-5)
+    _assert_pose_matches(scene_b, _as_sample(later_b))
+    assert scene_b.device_id == ward.device_b.id
+
+
+# --- closing scenes ----------------------------------------------------------------------------------
+
+
+class Monotonic:
+    """A monotonic clock in s that only moves when told to."""
+
+    def __init__(self) -> None:
+        self.now_s = 1000.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+    def advance(self, seconds: float) -> None:
+        self.now_s += seconds
+
+
+def test_idle_scenes_are_closed_and_their_viser_servers_stopped(
+    client: TestClient, app: FastAPI, therapist_headers: Headers, therapist2_headers: Headers, ward: Ward
+) -> None:
+    clock = Monotonic()
+    viewer = Viewer3D(app.state.hub, clock=clock, idle_s=IDLE_S, sweep_s=None)
+    app.state.viewer3d = viewer  # the app's own never started a scene; the lifespan closes this one
+    _follow(client, therapist_headers, ward.a)
+    _follow(client, therapist2_headers, ward.b)
+    scene_a, scene_b = viewer.scene(ward.a), viewer.scene(ward.b)
+    assert scene_a is not None and scene_b is not None
+    assert _serves(scene_a.port) and _serves(scene_b.port)
+    with client.websocket_connect(_socket(ward.a), headers=_browser_headers(therapist_headers)) as ws:
+        _receive_names(ws, "/torso")
+        clock.advance(IDLE_S + 1.0)
+        assert viewer.sweep() == [ward.b]  # nobody watched B's scene; A's has a browser
+        assert not _serves(scene_b.port)
+        assert viewer.sessions == [ward.a] and _serves(scene_a.port)
+    _wait_until(lambda: viewer.browsers(ward.a) == 0, "the relay did not let go of the scene")
+    assert viewer.sweep() == []  # its browser just left
+    clock.advance(IDLE_S + 1.0)
+    assert viewer.sweep() == [ward.a]
+    assert viewer.sessions == [] and not _serves(scene_a.port)
+    assert app.state.hub.listeners(ward.device_a.id) == []  # unsubscribed as well
+
+    assert client.get(_page(ward.a), headers=therapist_headers).status_code == 200  # started again
+    reopened = viewer.scene(ward.a)
+    assert reopened is not None and reopened is not scene_a and _serves(reopened.port)
+
+
+def test_past_the_cap_the_least_recently_used_unwatched_scene_makes_room() -> None:
+    clock = Monotonic()
+    viewer = Viewer3D(TelemetryHub(), clock=clock, max_scenes=2, sweep_s=None)
+    try:
+        first = viewer.follow(1, 10, SessionState.RUNNING)
+        viewer.follow(2, 20, SessionState.RUNNING)
+        clock.advance(1.0)
+        assert viewer.follow(1, 10, SessionState.RUNNING) is first  # used again: 2 is now the oldest
+        second_port = viewer.scene(2).port  # type: ignore[union-attr]
+        clock.advance(1.0)
+        viewer.follow(3, 30, SessionState.RUNNING)
+        assert viewer.sessions == [1, 3] and not _serves(second_port)
+        watched = [viewer.attach(1, 10, SessionState.RUNNING), viewer.attach(3, 30, SessionState.RUNNING)]
+        with pytest.raises(TooManyScenesError, match="2 3D views are open"):
+            viewer.follow(4, 40, SessionState.RUNNING)  # would close a therapist's view
+        assert viewer.sessions == [1, 3]
+        viewer.detach(1, watched[0])
+        viewer.follow(4, 40, SessionState.RUNNING)
+        assert viewer.sessions == [3, 4] and viewer.browsers(3) == 1
+    finally:
+        viewer.close()
+    assert viewer.sessions == []
+    with pytest.raises(ViewerClosedError, match="shutting down"):
+        viewer.follow(5, 50, SessionState.RUNNING)
+
+
+def test_the_sweep_stops_stopped_sessions_live_and_closes_scenes_of_sessions_gone() -> None:
+    hub = TelemetryHub()
+    states = {1: SessionState.RUNNING, 2: SessionState.PAUSED}
+    viewer = Viewer3D(
+        hub, session_states=lambda ids: {i: s for i, s in states.items() if i in ids}, sweep_s=None
+    )
+    try:
+        one, two = viewer.follow(1, 10, SessionState.RUNNING), viewer.follow(2, 20, SessionState.PAUSED)
+        assert (one.device_id, two.device_id) == (10, 20)
+        assert viewer.follow(5, 50, SessionState.STOPPED).device_id is None  # never live once stopped
+        states[1] = SessionState.STOPPED
+        del states[2]
+        assert sorted(viewer.sweep()) == [2, 5]  # 5 and 2 are not known sessions any more
+        assert viewer.sessions == [1] and one.device_id is None
+        assert hub.listeners(10) == [] and hub.listeners(20) == []
+    finally:
+        viewer.close()
+
+
+def test_the_sweeper_closes_idle_scenes_on_its_own() -> None:
+    viewer = Viewer3D(TelemetryHub(), idle_s=0.0, sweep_s=0.01)
+    try:
+        port = viewer.follow(1, 10, SessionState.RUNNING).port
+        _wait_until(lambda: viewer.sessions == [], "the sweeper did not close the idle scene")
+        _wait_until(lambda: not _serves(port), "the idle scene's Viser server still serves")
+    finally:
+        viewer.close()
+
+
+def test_idle_scenes_are_the_unwatched_ones_unused_for_the_idle_time() -> None:
+    uses = [SceneUse(1, 0, 10.0), SceneUse(2, 1, 0.0), SceneUse(3, 0, 5.0), SceneUse(4, 0, 95.0)]
+    assert idle_scenes(uses, now_s=100.0, idle_s=60.0) == [3, 1]  # oldest first; 2 is watched
+    assert idle_scenes(uses, now_s=100.0, idle_s=5.0) == [3, 1, 4]
+    assert idle_scenes([], now_s=100.0, idle_s=0.0) == []
+
+
+def test_room_is_made_from_the_least_recently_used_unwatched_scenes_only() -> None:
+    uses = [SceneUse(1, 0, 30.0), SceneUse(2, 2, 0.0), SceneUse(3, 0, 10.0)]
+    assert room_for_one(uses, max_scenes=4) == []
+    assert room_for_one(uses, max_scenes=3) == [3]
+    assert room_for_one(uses, max_scenes=2) == [3, 1]
+    assert room_for_one(uses, max_scenes=1) is None  # only the watched scene 2 could go
+    with pytest.raises(ValueError, match="at least 1"):
+        room_for_one(uses, max_scenes=0)

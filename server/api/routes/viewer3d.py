@@ -1,15 +1,22 @@
-"""``/api/v1/viewer3d``: the Viser 3D view of the orthosis, behind the login.
+"""``/api/v1/viewer3d``: the Viser 3D view of the orthosis, one scene per session, behind the login.
 
-* ``GET /viewer3d/`` and ``GET /viewer3d/{path}``: Viser's client page and its assets (any logged-in role;
-  401 without a login, 403 for a foreign ``Origin``). Not in the OpenAPI document (HTML and assets).
-* WebSocket ``/viewer3d`` (where Viser's client connects: the page URL without its trailing slash):
-  refused before ``accept`` with 1008 for a foreign ``Origin`` or a missing/invalid login token, then
-  relayed to the loopback Viser server (``server.viewer3d.proxy``).
-* ``POST /viewer3d/follow`` {session_id}: which session's device the scene follows (any logged-in role).
-* ``POST /viewer3d/replay`` {session_id}: the scene replays a finished session's recording at its recorded
-  pace (any logged-in role; 404 without a recording, 409 while the session runs or is still recorded).
+* ``GET /viewer3d/sessions/{id}/`` and ``GET /viewer3d/sessions/{id}/{path}``: Viser's client page and its
+  assets for that session's scene (any logged-in role; 401 without a login, 403 for a foreign ``Origin``,
+  404 for an unknown session). The page starts the session's scene if it does not run. Not in the OpenAPI
+  document (HTML and assets).
+* WebSocket ``/viewer3d/sessions/{id}`` (where Viser's client connects: the page URL without its trailing
+  slash): refused before ``accept`` with 1008 for a foreign ``Origin``, a missing/invalid login token or an
+  unknown session (1013 when every scene the server keeps is watched), then relayed to that session's
+  loopback Viser server (``server.viewer3d.proxy``).
+* ``POST /viewer3d/follow`` {session_id}: starts (or keeps) the session's scene, following its device live
+  unless the session is STOPPED; answers the ``url`` of its page (any logged-in role).
+* ``POST /viewer3d/replay`` {session_id}: the session's own scene replays its recording at the recorded
+  pace; answers the ``url`` of its page (any logged-in role; 404 without a recording, 409 while the session
+  runs or is still recorded).
+* ``GET /viewer3d/`` (no session): 404; a scene is only ever a session's, so there is no default one to show.
 
-The scene (one per process, ``app.state.viewer3d``) starts on the first page or WebSocket request.
+The scenes (``app.state.viewer3d``, ``server.viewer3d.scene.Viewer3D``) are closed when no browser watched
+them for a while (``server.viewer3d.lifetime``); any of the requests above starts them again.
 """
 
 from __future__ import annotations
@@ -19,8 +26,9 @@ from typing import Annotated
 
 from fastapi import APIRouter, Request, WebSocket
 from fastapi.params import Path
-from fastapi.responses import RedirectResponse, Response
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from pydantic import BaseModel, Field
+from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import CurrentUser, SessionDep
@@ -29,16 +37,19 @@ from server.errors import ConflictError, NotFoundError, PermissionDeniedError
 from server.live.access import login_token, origin_allowed
 from server.recording.service import RecordingService
 from server.schemas.common import MAX_ID
-from server.viewer3d.access import logged_in_user
+from server.viewer3d.access import SceneTarget, session_states, socket_target
 from server.viewer3d.proxy import client_file, relay
 from server.viewer3d.recorded import recorded_motion
-from server.viewer3d.scene import Viewer3D
+from server.viewer3d.scene import TooManyScenesError, Viewer3D, ViewerClosedError, shows_live
 
 logger = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/viewer3d", tags=["viewer3d"])
 root_router = APIRouter(include_in_schema=False)
 """Files Viser's page asks for by absolute path (outside ``/api/v1``); public, like any site's logo."""
+
+SessionIdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
+PAGE_ROUTE = "viewer3d_session_page"
 
 
 @root_router.get("/logo.svg")
@@ -52,6 +63,7 @@ def viser_logo() -> Response:
 
 
 CLOSE_POLICY = 1008
+CLOSE_TRY_AGAIN_LATER = 1013
 
 
 class FollowRequest(BaseModel):
@@ -61,10 +73,12 @@ class FollowRequest(BaseModel):
 
 
 class FollowPublic(BaseModel):
-    """What the 3D view follows now."""
+    """The session's 3D view."""
 
     session_id: int
     device_id: int
+    live: bool = Field(description="Whether the scene follows the device live (no longer once STOPPED).")
+    url: str = Field(description="Path of this session's 3D page (an iframe's src).")
 
 
 class ReplayRequest(BaseModel):
@@ -79,6 +93,7 @@ class ReplayPublic(BaseModel):
     session_id: int
     frames: int = Field(description="Samples shown, from the recording's 50 Hz review channels.")
     duration_s: float = Field(description="How long the replay runs at the recorded pace, s.")
+    url: str = Field(description="Path of this session's 3D page, where the replay shows.")
 
 
 def _check_origin(request: Request) -> None:
@@ -86,72 +101,123 @@ def _check_origin(request: Request) -> None:
         raise PermissionDeniedError("origin not allowed")
 
 
+def _viewer(request: Request | WebSocket) -> Viewer3D:
+    """The app's scenes, told how to look session states up (so a STOPPED session's scene stops live)."""
+    state = request.app.state
+    viewer: Viewer3D = state.viewer3d
+    factory = state.session_factory
+    viewer.use_session_states(lambda ids: session_states(factory, ids))
+    return viewer
+
+
+def _page_url(request: Request, session_id: int) -> str:
+    return str(request.app.url_path_for(PAGE_ROUTE, session_id=str(session_id), path=""))
+
+
+def _target(db: Session, session_id: int) -> SceneTarget:
+    session = db.get(TherapySession, session_id)
+    if session is None:
+        raise NotFoundError("session", session_id)
+    return SceneTarget.of(session)
+
+
 @router.post("/follow", response_model=FollowPublic)
 def follow_session(body: FollowRequest, request: Request, _user: CurrentUser, db: SessionDep) -> FollowPublic:
-    """Makes the 3D view follow a session's device (any logged-in role)."""
+    """Starts the session's own 3D scene, following its device unless it STOPPED (any logged-in role).
+
+    409: every scene the server keeps is watched by a browser, or the server is shutting down.
+    """
     _check_origin(request)
-    session = db.get(TherapySession, body.session_id)
-    if session is None:
-        raise NotFoundError("session", body.session_id)
-    viewer: Viewer3D = request.app.state.viewer3d
-    viewer.follow(session.id, session.device_id)
-    return FollowPublic(session_id=session.id, device_id=session.device_id)
+    target = _target(db, body.session_id)
+    _viewer(request).follow(target.session_id, target.device_id, target.state)
+    return FollowPublic(
+        session_id=target.session_id,
+        device_id=target.device_id,
+        live=shows_live(target.state),
+        url=_page_url(request, target.session_id),
+    )
 
 
 @router.post("/replay", response_model=ReplayPublic)
 def replay_session(body: ReplayRequest, request: Request, _user: CurrentUser, db: SessionDep) -> ReplayPublic:
-    """Replays a session's recording in the 3D view at its recorded pace (any logged-in role).
+    """Replays a session's recording in its own 3D scene at its recorded pace (any logged-in role).
 
-    404: unknown session or no recording; 409: the session is RUNNING (or PAUSED: still recorded), or its
-    recording holds no samples. A recording cut short by a crash is recovered first.
+    404: unknown session or no recording; 409: the session is RUNNING (or PAUSED: still recorded), its
+    recording holds no samples, every scene the server keeps is watched, or the server is shutting down.
+    A recording cut short by a crash is recovered first.
     """
     _check_origin(request)
-    session = db.get(TherapySession, body.session_id)
-    if session is None:
-        raise NotFoundError("session", body.session_id)
-    if session.state is SessionState.RUNNING:
-        raise ConflictError(f"session {session.id} is RUNNING: stop it to replay its recording")
+    target = _target(db, body.session_id)
+    if target.state is SessionState.RUNNING:
+        raise ConflictError(f"session {target.session_id} is RUNNING: stop it to replay its recording")
     recordings: RecordingService = request.app.state.recordings
-    stream, _size = recordings.open_export(session.id)
+    stream, _size = recordings.open_export(target.session_id)
     with stream:
         motion = recorded_motion(stream)
-    viewer: Viewer3D = request.app.state.viewer3d
-    replay = viewer.replay(session.id, motion)
-    return ReplayPublic(session_id=session.id, frames=replay.frames, duration_s=round(replay.duration_s, 3))
+    replay = _viewer(request).replay(target.session_id, target.device_id, target.state, motion)
+    return ReplayPublic(
+        session_id=target.session_id,
+        frames=replay.frames,
+        duration_s=round(replay.duration_s, 3),
+        url=_page_url(request, target.session_id),
+    )
 
 
 @router.get("", include_in_schema=False)
-def client_root(request: Request, _user: CurrentUser) -> RedirectResponse:
+@router.get("/", include_in_schema=False)
+def no_session(_user: CurrentUser) -> JSONResponse:
+    """There is no 3D view without a session (it would show whichever patient another screen opened)."""
+    detail = "the 3D view is a session's: open /api/v1/viewer3d/sessions/{session_id}/"
+    return JSONResponse({"detail": detail}, status_code=404)
+
+
+@router.get("/sessions/{session_id}", include_in_schema=False)
+def client_root(request: Request, session_id: SessionIdPath, _user: CurrentUser) -> RedirectResponse:
     """The page needs its trailing slash (its assets and WebSocket URL are relative to it)."""
     return RedirectResponse(str(request.url.replace(path=request.url.path + "/")))
 
 
-@router.get("/{path:path}", include_in_schema=False)
-async def client_asset(request: Request, path: Annotated[str, Path()], _user: CurrentUser) -> Response:
-    """Viser's client page (``/viewer3d/``) and its assets; the first page request starts the scene."""
+@router.get("/sessions/{session_id}/{path:path}", include_in_schema=False, name=PAGE_ROUTE)
+def client_asset(
+    request: Request,
+    session_id: SessionIdPath,
+    path: Annotated[str, Path()],
+    _user: CurrentUser,
+    db: SessionDep,
+) -> Response:
+    """Viser's client page (``/viewer3d/sessions/{id}/``) and its assets; the page starts the scene."""
     _check_origin(request)
+    target = _target(db, session_id)
     found = client_file(path)
     if found is None:
         raise NotFoundError("viewer3d file", path)
     if path in ("", "index.html"):
-        viewer: Viewer3D = request.app.state.viewer3d
-        await run_in_threadpool(viewer.scene)
+        _viewer(request).follow(target.session_id, target.device_id, target.state)
     content, media_type = found
     return Response(content, media_type=media_type, headers={"Cache-Control": "private, max-age=300"})
 
 
-@router.websocket("")
-async def viewer_socket(websocket: WebSocket) -> None:
-    """Relays the browser's Viser WebSocket after the Origin and login checks."""
+@router.websocket("/sessions/{session_id}")
+async def viewer_socket(websocket: WebSocket, session_id: SessionIdPath) -> None:
+    """Relays the browser's Viser WebSocket to the session's own scene after the Origin and login checks."""
     state = websocket.app.state
     if not origin_allowed(websocket, state.settings.allowed_origins):
         logger.warning("3D viewer socket refused: foreign origin %s", websocket.headers.get("origin"))
         await websocket.close(code=CLOSE_POLICY, reason="origin not allowed")
         return
-    user = await run_in_threadpool(logged_in_user, state.session_factory, state.clock, login_token(websocket))
-    if isinstance(user, str):
-        await websocket.close(code=CLOSE_POLICY, reason=user[:120])
+    target = await run_in_threadpool(
+        socket_target, state.session_factory, state.clock, login_token(websocket), session_id
+    )
+    if isinstance(target, str):
+        await websocket.close(code=CLOSE_POLICY, reason=target[:120])
         return
-    viewer: Viewer3D = state.viewer3d
-    scene = await run_in_threadpool(viewer.scene)
-    await relay(websocket, scene.port)
+    viewer = _viewer(websocket)
+    try:
+        scene = await run_in_threadpool(viewer.attach, target.session_id, target.device_id, target.state)
+    except (TooManyScenesError, ViewerClosedError) as error:
+        await websocket.close(code=CLOSE_TRY_AGAIN_LATER, reason=str(error)[:120])
+        return
+    try:
+        await relay(websocket, scene.port)
+    finally:
+        viewer.detach(target.session_id, scene)

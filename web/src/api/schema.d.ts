@@ -670,7 +670,9 @@ export interface paths {
         put?: never;
         /**
          * Follow Session
-         * @description Makes the 3D view follow a session's device (any logged-in role).
+         * @description Starts the session's own 3D scene, following its device unless it STOPPED (any logged-in role).
+         *
+         *     409: every scene the server keeps is watched by a browser, or the server is shutting down.
          */
         post: operations["follow_session_api_v1_viewer3d_follow_post"];
         delete?: never;
@@ -690,10 +692,11 @@ export interface paths {
         put?: never;
         /**
          * Replay Session
-         * @description Replays a session's recording in the 3D view at its recorded pace (any logged-in role).
+         * @description Replays a session's recording in its own 3D scene at its recorded pace (any logged-in role).
          *
-         *     404: unknown session or no recording; 409: the session is RUNNING (or PAUSED: still recorded), or its
-         *     recording holds no samples. A recording cut short by a crash is recovered first.
+         *     404: unknown session or no recording; 409: the session is RUNNING (or PAUSED: still recorded), its
+         *     recording holds no samples, every scene the server keeps is watched, or the server is shutting down.
+         *     A recording cut short by a crash is recovered first.
          */
         post: operations["replay_session_api_v1_viewer3d_replay_post"];
         delete?: never;
@@ -1056,13 +1059,23 @@ export interface components {
         };
         /**
          * FollowPublic
-         * @description What the 3D view follows now.
+         * @description The session's 3D view.
          */
         FollowPublic: {
             /** Device Id */
             device_id: number;
+            /**
+             * Live
+             * @description Whether the scene follows the device live (no longer once STOPPED).
+             */
+            live: boolean;
             /** Session Id */
             session_id: number;
+            /**
+             * Url
+             * @description Path of this session's 3D page (an iframe's src).
+             */
+            url: string;
         };
         /**
          * FollowRequest
@@ -1397,6 +1410,11 @@ export interface components {
             frames: number;
             /** Session Id */
             session_id: number;
+            /**
+             * Url
+             * @description Path of this session's 3D page, where the replay shows.
+             */
+            url: string;
         };
         /**
          * ReplayRequest
