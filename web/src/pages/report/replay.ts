@@ -1,9 +1,7 @@
 /** "Replay in 3D": asks the server to replay the session's recording in the Viser scene and shows the scene. */
-import { API, post } from "../../api/client";
+import { post, type Schemas } from "../../api/client";
 import { h } from "../../dom";
 import { notice } from "../../ui/layout";
-
-export const VIEWER_URL = `${API}/viewer3d/`;
 
 export function replayControl(sessionId: number): { button: HTMLButtonElement; panel: HTMLElement } {
   const panel = h("div", { class: "replay-panel", "data-testid": "replay-3d-panel" });
@@ -12,9 +10,9 @@ export function replayControl(sessionId: number): { button: HTMLButtonElement; p
     button.disabled = true;
     panel.replaceChildren(notice("Starting the replay…"));
     try {
-      await post("/viewer3d/replay", { session_id: sessionId });
+      const { url } = await post<Schemas["ReplayPublic"]>("/viewer3d/replay", { session_id: sessionId });
       panel.replaceChildren(
-        h("div", { class: "card viewer-card" }, h("h2", {}, "3D replay"), h("iframe", { class: "viewer3d", src: VIEWER_URL, title: "3D view of the orthosis replaying this session", "data-testid": "replay-3d-view" })),
+        h("div", { class: "card viewer-card" }, h("h2", {}, "3D replay"), h("iframe", { class: "viewer3d", src: url, title: "3D view of the orthosis replaying this session", "data-testid": "replay-3d-view" })),
       );
     } catch (error) {
       const message = h("p", { class: "notice error", role: "alert", "data-testid": "replay-3d-message" }, `The 3D replay could not start: ${(error as Error).message}`);

@@ -1,9 +1,9 @@
 /**
- * The 3D view: Viser's scene of the orthosis (`/api/v1/viewer3d/`, same origin) in an iframe, made to follow
- * this session (`POST /viewer3d/follow`) before it loads. Collapsible, so it does not take the tablet's screen;
+ * The 3D view: this session's own Viser scene of the orthosis in an iframe (same origin), at the page URL that
+ * `POST /viewer3d/follow` answers before it loads. Collapsible, so it does not take the tablet's screen;
  * whether it is open is remembered on this browser. The iframe loads only while open.
  */
-import { API, post } from "../../api/client";
+import { post, type Schemas } from "../../api/client";
 import { h } from "../../dom";
 import { notice } from "../../ui/layout";
 
@@ -32,7 +32,7 @@ export function viewer3dPanel(sessionId: number): HTMLElement {
     message,
     frame,
   );
-  let following = false;
+  let pageUrl: string | null = null;
   const show = async () => {
     if (!details.open) {
       // Unload the scene while closed: WebGL costs the tablet's battery and the charts' frame rate.
@@ -40,13 +40,12 @@ export function viewer3dPanel(sessionId: number): HTMLElement {
       return;
     }
     try {
-      if (!following) await post("/viewer3d/follow", { session_id: sessionId });
-      following = true;
+      if (!pageUrl) pageUrl = (await post<Schemas["FollowPublic"]>("/viewer3d/follow", { session_id: sessionId })).url;
       message.replaceChildren();
     } catch (error) {
       message.replaceChildren(notice(`The 3D view could not follow this session: ${(error as Error).message}`, "error"));
     }
-    if (details.open && !frame.getAttribute("src")) frame.src = `${API}/viewer3d/`;
+    if (details.open && pageUrl && !frame.getAttribute("src")) frame.src = pageUrl;
   };
   details.addEventListener("toggle", () => {
     try {
