@@ -37,6 +37,7 @@ from server.recording.service import REPORTS_DIRNAME, RecordingService
 from server.recording.store import RECORDINGS_DIRNAME, LocalRecordingStore
 from server.schemas.common import ERROR_RESPONSES
 from server.services.commands import OutboxCommandSink
+from server.viewer3d.access import session_states
 from server.viewer3d.scene import Viewer3D
 
 logger = logging.getLogger(__name__)
@@ -81,7 +82,7 @@ def create_app(
         The app; ``app.state`` holds ``settings``, ``engine``, ``session_factory``, ``clock``,
         ``command_sink_factory``, ``hub`` (the ``TelemetryHub``), ``device_links`` (``LinkSupervisor``),
         ``recordings`` (``RecordingService``: session recordings and reports) and ``viewer3d``
-        (``Viewer3D``: the 3D view's Viser scene, started on first use).
+        (``Viewer3D``: one Viser scene of the orthosis per session, started on first use).
     """
     settings = settings or Settings()
     database = open_database(settings)
@@ -104,7 +105,8 @@ def create_app(
     app.state.clock = clock
     app.state.command_sink_factory = command_sink_factory
     app.state.hub = TelemetryHub()
-    app.state.viewer3d = Viewer3D(app.state.hub)
+    factory = database.session_factory
+    app.state.viewer3d = Viewer3D(app.state.hub, session_states=lambda ids: session_states(factory, ids))
     app.state.device_links = LinkSupervisor(
         app.state.hub,
         database.session_factory,

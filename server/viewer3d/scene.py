@@ -435,8 +435,7 @@ class Viewer3D:
 
     Args:
         hub: the app's telemetry hub.
-        session_states: how to look up session states (None: only the states passed in are known; see
-            ``use_session_states``).
+        session_states: how to look up session states (None: only the states passed in are known).
         idle_s: how long a scene no browser watches is kept, s.
         max_scenes: how many scenes may run at once.
         sweep_s: how often the sweeper runs, s (None: never on its own; call ``sweep``).
@@ -469,12 +468,6 @@ class Viewer3D:
         self._closed = False
         self._stop_sweeper = threading.Event()
         self._sweeper: threading.Thread | None = None
-
-    def use_session_states(self, session_states: SessionStates) -> None:
-        """Sets how session states are looked up, if it was not given (the routes pass the app's database)."""
-        with self._lock:
-            if self._session_states is None:
-                self._session_states = session_states
 
     # -- what runs -------------------------------------------------------------------------------------
 

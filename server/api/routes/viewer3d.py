@@ -37,7 +37,7 @@ from server.errors import ConflictError, NotFoundError, PermissionDeniedError
 from server.live.access import login_token, origin_allowed
 from server.recording.service import RecordingService
 from server.schemas.common import MAX_ID
-from server.viewer3d.access import SceneTarget, session_states, socket_target
+from server.viewer3d.access import SceneTarget, socket_target
 from server.viewer3d.proxy import client_file, relay
 from server.viewer3d.recorded import recorded_motion
 from server.viewer3d.scene import TooManyScenesError, Viewer3D, ViewerClosedError, shows_live
@@ -102,11 +102,8 @@ def _check_origin(request: Request) -> None:
 
 
 def _viewer(request: Request | WebSocket) -> Viewer3D:
-    """The app's scenes, told how to look session states up (so a STOPPED session's scene stops live)."""
-    state = request.app.state
-    viewer: Viewer3D = state.viewer3d
-    factory = state.session_factory
-    viewer.use_session_states(lambda ids: session_states(factory, ids))
+    """The app's scenes (they look session states up in the app's database)."""
+    viewer: Viewer3D = request.app.state.viewer3d
     return viewer
 
 
