@@ -40,8 +40,12 @@ class ControllerGains:
     """σ_p, σ_d of Eq. 19, the same for the four pulleys.
 
     Defaults put both poles of each pulley's error dynamics at −100 rad/s (critically damped, 16 Hz):
-    a tenth of the 1 kHz rate, above the belt modes (9-13 Hz), and stiff enough that the mismatch
-    between the controller's device-only model and the worn device costs little tracking.
+    a tenth of the 1 kHz rate, above the free-pulley belt modes (9-13 Hz), and stiff enough that the
+    mismatch between the controller's device-only model and the worn device costs little tracking.
+    The loop closes on pulley angles only: the joint-side belt modes behind it (linearised with the
+    loop closed: swing hip 1.7-1.8 Hz, swing knee 5-7 Hz) get no damping from it, and with a passive
+    wearer and no joint damping in the plant they ring (damping ratio 0-0.1) — most of the hip
+    tracking error, more so at slow gait.
 
     Attributes:
         sigma_p: position gain in 1/s².
