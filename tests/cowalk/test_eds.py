@@ -2,33 +2,22 @@
 
 from __future__ import annotations
 
-import importlib.util
 import io
 import shutil
-import sys
 from importlib import resources
 from pathlib import Path
-from types import ModuleType
 
 import canopen
 import pytest
 from canopen.objectdictionary import ObjectDictionary
 
 from cowalk import can_layout as lay
+from tests.tool_scripts import load_tool
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def load_generator() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("generate_eds", ROOT / "tools" / "generate_eds.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["generate_eds"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-GENERATOR = load_generator()
+GENERATOR = load_tool("generate_eds")
 
 
 def packaged_od(name: str, node_id: int) -> ObjectDictionary:

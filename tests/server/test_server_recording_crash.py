@@ -180,7 +180,7 @@ def test_resuming_a_recovered_session_raises_the_not_recorded_alarm(
     assert (paused.status_code, paused.json()["state"]) == (200, "PAUSED")
     assert (resumed.status_code, resumed.json()["state"]) == (200, "RUNNING")
     texts = [alarm["text"] for alarm in listed.json()["data"]]
-    assert any("not being recorded" in text and "restarted" in text for text in texts), texts
+    assert any("not being recorded" in text and "server restart" in text for text in texts), texts
 
 
 def test_resuming_a_session_that_is_still_recorded_raises_no_alarm(

@@ -124,16 +124,21 @@ def start_session(
     except (ServerError, OSError) as exc:
         # The therapy goes on (the device is supervised without us); the missing recording is an alarm.
         logger.error("session %s: the recording did not start: %s", session.id, exc)
-        alarms.raise_server_alarm(
-            db,
-            clock,
-            code=RECORDER_ALARM_CODE,
-            text=f"This session is not being recorded: {exc}",
-            severity=AlarmSeverity.WARNING,
-            device_id=session.device_id,
-            session_id=session.id,
-        )
+        _raise_not_recorded(db, clock, session.device_id, session.id, str(exc))
     return session_public(db, session)
+
+
+def _raise_not_recorded(db: SessionDep, clock: ClockDep, device_id: int, session_id: int, why: str) -> None:
+    """The server alarm that a session goes on without a recording (so nobody believes it is in the file)."""
+    alarms.raise_server_alarm(
+        db,
+        clock,
+        code=RECORDER_ALARM_CODE,
+        text=f"This session is not being recorded: {why}",
+        severity=AlarmSeverity.WARNING,
+        device_id=device_id,
+        session_id=session_id,
+    )
 
 
 @router.post("/{session_id}/pause")
@@ -155,23 +160,16 @@ def resume_session(
 ) -> SessionPublic:
     """PAUSED → RUNNING (controller only).
 
-    A session recovered after a server restart has its recording closed (one file per session): it may go
-    on, but unrecorded, and that is raised as an alarm so nobody believes the rest is in the file.
+    A session whose recording is closed (recovered after a server restart: one file per session) or never
+    started may go on, but unrecorded, and that is raised as an alarm.
     """
     resumed = _transition(db, clock, sink, user, session_id, SessionAction.RESUME)
     if not request.app.state.recordings.is_recording(session_id):
-        alarms.raise_server_alarm(
-            db,
-            clock,
-            code=RECORDER_ALARM_CODE,
-            text=(
-                "This session is not being recorded: its recording was closed when the server restarted. "
-                "Stop it and start a new session to record the rest."
-            ),
-            severity=AlarmSeverity.WARNING,
-            device_id=resumed.device_id,
-            session_id=session_id,
+        why = (
+            "its recording was closed (by a server restart) or never started. "
+            "Stop it and start a new session to record the rest."
         )
+        _raise_not_recorded(db, clock, resumed.device_id, session_id, why)
     return resumed
 
 

@@ -457,8 +457,8 @@ export interface paths {
          * Resume Session
          * @description PAUSED → RUNNING (controller only).
          *
-         *     A session recovered after a server restart has its recording closed (one file per session): it may go
-         *     on, but unrecorded, and that is raised as an alarm so nobody believes the rest is in the file.
+         *     A session whose recording is closed (recovered after a server restart: one file per session) or never
+         *     started may go on, but unrecorded, and that is raised as an alarm.
          */
         post: operations["resume_session_api_v1_sessions__session_id__resume_post"];
         delete?: never;
