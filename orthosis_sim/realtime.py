@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass
 
 from cowalk.can_layout import CYCLE_HZ
+from cowalk.simulator.orthosis import compile_kernels
 from orthosis_sim.device import SimulatedDevice
 
 logger = logging.getLogger(__name__)
@@ -70,9 +71,11 @@ class RealtimeRunner:
         return self._thread is not None and self._thread.is_alive()
 
     def start(self) -> None:
-        """Start the thread (once)."""
+        """Compile the simulator's kernels (blocking: the first time on a fresh checkout takes a while), then
+        start the thread (once), so the device's first real-time cycle is not a compile."""
         if self._thread is not None:
             raise RuntimeError("the runner was already started")
+        compile_kernels(self.device.orthosis.config)
         self._thread = threading.Thread(target=self._run, name="orthosis-sim-1khz", daemon=True)
         self._thread.start()
 

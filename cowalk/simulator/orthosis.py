@@ -329,3 +329,12 @@ class SimulatedOrthosis:
             if status == core.TICK_LANDED:
                 self._land()
         return TelemetryBlock(samples=rows, heel_strikes=strikes[:n_strikes].copy())
+
+
+def compile_kernels(config: SimulationConfig | None = None) -> None:
+    """Compile (or load from numba's cache) the simulator's kernels, on a throwaway orthosis.
+
+    The first tick of a process otherwise compiles them: tens of seconds on a fresh checkout, during
+    which a real-time device would be silent. Cheap once compiled.
+    """
+    SimulatedOrthosis(config).run(1)
