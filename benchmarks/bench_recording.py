@@ -18,8 +18,8 @@ from fastapi.testclient import TestClient
 from mcap.writer import CompressionType, Writer
 
 from benchmarks.common import report
+from cowalk.device import COLUMNS
 from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
-from cowalk.simulator.telemetry import COLUMNS
 from server.core.config import Settings
 from server.core.security import new_token, token_sha256
 from server.db.models import LoginToken, Role, User

@@ -164,7 +164,7 @@ def gait_report(
     """Build the report from telemetry columns and each leg's heel strikes.
 
     Args:
-        columns: telemetry by name (``cowalk.simulator.telemetry.COLUMNS`` naming), 1-D arrays.
+        columns: telemetry by name (``cowalk.device.COLUMNS`` naming), 1-D arrays.
         heel_strikes_s: per leg (``left``, ``right``), the heel strikes bounding the strides to analyse.
         ratios: the device's pulley ratios, for the rigid-belt joint angles.
 

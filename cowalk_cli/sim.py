@@ -9,9 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from cowalk.actuator import PULLEY_TORQUE_LIMIT_NM
+from cowalk.device import COLUMNS
 from cowalk.simulator.experiment import PROTOCOLS, ExperimentProtocol, ExperimentRun, run_experiment
 from cowalk.simulator.settings import DeviceSettings
-from cowalk.simulator.telemetry import COLUMNS
 from cowalk_cli.arg_types import percent, positive_float, whole_number
 from cowalk_cli.output import print_json, print_table, progress
 from cowalk_cli.telemetry_files import check_output_path, write_telemetry

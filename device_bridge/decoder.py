@@ -1,6 +1,6 @@
 """Decode the orthosis's SYNC and PDO frames into 1 kHz telemetry samples in preallocated buffers.
 
-One sample per SYNC cycle, in the shared layout ``cowalk.simulator.telemetry.COLUMNS`` followed by the
+One sample per SYNC cycle, in the shared layout ``cowalk.device.COLUMNS`` followed by the
 bridge's own columns (``BRIDGE_COLUMNS``). Each bus's SYNC closes that bus's row of the previous cycle
 and opens the next; both buses' rows of one cycle (same SYNC counter) are one sample. A sample is handed
 on (committed to the ring buffer) when every live bus has closed it; a bus more than ``skew_limit_cycles``
@@ -42,7 +42,7 @@ from cowalk.can_layout import (
     SYNC_COUNTER_OVERFLOW,
     PdoLayout,
 )
-from cowalk.simulator.telemetry import COLUMNS, GLOBAL_COLUMNS, LEGS
+from cowalk.device import COLUMNS, GLOBAL_COLUMNS, LEGS
 from device_bridge.traffic import FrameKind, FrameTally
 
 logger = logging.getLogger(__name__)

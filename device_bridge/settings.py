@@ -35,7 +35,7 @@ from cowalk.can_layout import (
     PERMILLE,
     SDO_TX_BASE,
 )
-from cowalk.simulator.settings import ASSISTANCE_MAX, ASSISTANCE_MIN, GAIT_PERIOD_MAX_S, GAIT_PERIOD_MIN_S
+from cowalk.device import ASSISTANCE_MAX, ASSISTANCE_MIN, GAIT_PERIOD_MAX_S, GAIT_PERIOD_MIN_S
 from device_bridge.errors import BridgeError, SdoError, SettingRejectedError
 
 logger = logging.getLogger(__name__)

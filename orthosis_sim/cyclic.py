@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cowalk import can_layout as lay
-from cowalk.simulator.telemetry import COLUMNS, leg_column
+from cowalk.device import COLUMNS, leg_column
 from orthosis_sim.pdo import PdoBlockEncoder
 
 CYCLIC_PDOS: tuple[lay.PdoLayout, ...] = (

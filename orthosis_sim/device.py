@@ -35,9 +35,8 @@ import can
 from canopen.sdo.exceptions import SdoAbortedError
 
 from cowalk import can_layout as lay
+from cowalk.device import COLUMN_INDEX, LEFT, LEGS, RIGHT, SettingRangeError, leg_column
 from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
-from cowalk.simulator.settings import SettingRangeError
-from cowalk.simulator.telemetry import COLUMN_INDEX, LEFT, LEGS, RIGHT, leg_column
 from orthosis_sim.cyclic import (
     DRIVE_TPDO1,
     DRIVE_TPDO2,

@@ -16,6 +16,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from cowalk import device as tm
 from cowalk.controller import (
     belt_stretch_for_joint_torques,
     leg_gravity_torques,
@@ -27,7 +28,6 @@ from cowalk.dynamics import _generated as gen
 from cowalk.dynamics import kernels
 from cowalk.dynamics._jit import njit
 from cowalk.dynamics.integrator import step
-from cowalk.simulator import telemetry as tm
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -11,10 +11,10 @@ import numpy.typing as npt
 
 from cowalk.cable_differential import PulleyRatios
 from cowalk.controller import CONTROL_PERIOD_S
+from cowalk.device import COLUMNS, LEGS
 from cowalk.gait_report import GaitReport, gait_report
 from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig, TelemetryBlock, compile_kernels
 from cowalk.simulator.settings import DeviceSettings
-from cowalk.simulator.telemetry import COLUMNS, LEGS
 from cowalk.simulator.wearer import WearerProfile
 
 FloatArray = npt.NDArray[np.float64]

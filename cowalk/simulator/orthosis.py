@@ -12,6 +12,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cowalk.controller import CONTROL_PERIOD_S, AssistanceRamp, ControllerGains
+from cowalk.device import COLUMNS, LEFT, RIGHT, check_assistance, check_gait_period
 from cowalk.dynamics.anthropometrics import WearerParameters
 from cowalk.dynamics.heel_strike import heel_strike_impact
 from cowalk.dynamics.parameters import (
@@ -22,8 +23,7 @@ from cowalk.dynamics.parameters import (
 from cowalk.errors import ParameterError
 from cowalk.gait_reference import winter_gait_reference
 from cowalk.simulator import core
-from cowalk.simulator.settings import DeviceSettings, check_assistance, check_gait_period
-from cowalk.simulator.telemetry import COLUMNS, LEFT, RIGHT
+from cowalk.simulator.settings import DeviceSettings
 from cowalk.simulator.wearer import WearerProfile
 
 FloatArray = npt.NDArray[np.float64]

@@ -1,50 +1,12 @@
-"""Settings the DSP accepts, their hard bounds, and the rates at which it applies them."""
+"""Settings the DSP accepts (the record the simulator takes); their hard bounds are in ``cowalk.device``."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-from cowalk.errors import ParameterError
+from cowalk.device import SettingRangeError, check_assistance, check_gait_period
 from cowalk.gait_reference import EXPERIMENT_AMPLITUDE_SCALE, EXPERIMENT_GAIT_PERIOD_S
-
-ASSISTANCE_MIN = 0.0
-ASSISTANCE_MAX = 1.0
-GAIT_PERIOD_MIN_S = 0.9
-"""Shortest gait period the device walks (fast walking)."""
-GAIT_PERIOD_MAX_S = 4.0
-"""Longest gait period the device walks (very slow gait training)."""
-
-
-class SettingRangeError(ParameterError):
-    """A setting outside the device's hard bounds; keeps the bound it broke.
-
-    Attributes:
-        setting: the setting's name.
-        value: the refused value.
-        low, high: the allowed range.
-    """
-
-    def __init__(self, setting: str, value: float, low: float, high: float) -> None:
-        super().__init__(f"{setting} must be within [{low:g}, {high:g}], got {value!r}")
-        self.setting = setting
-        self.value = value
-        self.low = low
-        self.high = high
-
-
-def check_assistance(value: float, setting: str = "assistance") -> float:
-    """The assistance fraction if it is within [0, 1]; raises ``SettingRangeError`` otherwise."""
-    if not math.isfinite(value) or not ASSISTANCE_MIN <= value <= ASSISTANCE_MAX:
-        raise SettingRangeError(setting, value, ASSISTANCE_MIN, ASSISTANCE_MAX)
-    return float(value)
-
-
-def check_gait_period(value: float) -> float:
-    """The gait period in s if within the device's bounds; raises ``SettingRangeError`` otherwise."""
-    if not math.isfinite(value) or not GAIT_PERIOD_MIN_S <= value <= GAIT_PERIOD_MAX_S:
-        raise SettingRangeError("gait_period_s", value, GAIT_PERIOD_MIN_S, GAIT_PERIOD_MAX_S)
-    return float(value)
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from cowalk.simulator.settings import ASSISTANCE_MAX, ASSISTANCE_MIN, GAIT_PERIOD_MAX_S, GAIT_PERIOD_MIN_S
+from cowalk.device import ASSISTANCE_MAX, ASSISTANCE_MIN, GAIT_PERIOD_MAX_S, GAIT_PERIOD_MIN_S
 
 __all__ = ["ASSISTANCE_MAX", "ASSISTANCE_MIN", "GAIT_PERIOD_MAX_S", "GAIT_PERIOD_MIN_S"]
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from cowalk.simulator.telemetry import COLUMNS
+from cowalk.device import COLUMNS
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:

@@ -23,7 +23,7 @@ from cowalk.can_layout import (
     PULLEY_RAD_S_PER_COUNT,
     TORQUE_NM_PER_COUNT,
 )
-from cowalk.simulator.telemetry import COLUMNS
+from cowalk.device import COLUMNS
 from device_bridge.bridge import Bridge
 from device_bridge.decoder import DEFAULT_SKEW_LIMIT_CYCLES, SAMPLE_COLUMNS, SAMPLE_INDEX
 

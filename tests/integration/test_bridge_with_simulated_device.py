@@ -16,8 +16,8 @@ import pytest
 
 from cowalk import can_layout as lay
 from cowalk.controller import AssistanceRamp
+from cowalk.device import COLUMNS
 from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
-from cowalk.simulator.telemetry import COLUMNS
 from device_bridge.alarms import Alarm
 from device_bridge.bridge import Bridge
 from device_bridge.bus_factory import open_buses

@@ -10,7 +10,7 @@ from conftest import Listen
 from sim_helpers import drain
 
 from cowalk import can_layout as lay
-from cowalk.simulator.telemetry import COLUMNS, LEFT, RIGHT, leg_column
+from cowalk.device import COLUMNS, LEFT, RIGHT, leg_column
 from orthosis_sim import SimulatedDevice
 from orthosis_sim.cyclic import CYCLIC_PDOS, CyclicPdos, FrameSlots, device_frame
 from orthosis_sim.pdo import PdoEncoder

@@ -10,8 +10,8 @@ from conftest import Listen
 from sim_helpers import drain
 
 from cowalk import can_layout as lay
+from cowalk.device import LEFT, RIGHT, leg_column
 from cowalk.simulator.orthosis import SimulatedOrthosis
-from cowalk.simulator.telemetry import LEFT, RIGHT, leg_column
 from orthosis_sim import SimulatedDevice
 from orthosis_sim.pdo import PdoEncoder, decode
 

@@ -12,7 +12,7 @@ import jsonschema_rs
 import numpy as np
 from mcap.reader import make_reader
 
-from cowalk.simulator.telemetry import COLUMNS
+from cowalk.device import COLUMNS
 from device_bridge.decoder import BRIDGE_COLUMNS
 from server.live.hub import SampleBlock, TelemetryHub
 from server.recording.channels import (

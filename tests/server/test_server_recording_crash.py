@@ -15,7 +15,7 @@ from fastapi import FastAPI
 from mcap.reader import make_reader
 from sqlalchemy import select
 
-from cowalk.simulator.telemetry import COLUMNS
+from cowalk.device import COLUMNS
 from server.core.config import Settings
 from server.db.models import AuditEntry, SessionState, TherapySession
 from server.main import create_app

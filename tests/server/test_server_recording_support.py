@@ -16,9 +16,9 @@ import numpy.typing as npt
 from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader, make_reader
 
+from cowalk.device import COLUMNS
 from cowalk.gait_analysis import heel_strike_indices
 from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
-from cowalk.simulator.telemetry import COLUMNS
 from server.live.hub import SampleBlock, TelemetryHub
 from server.recording.channels import BLOCK_SAMPLES, POSE_DECIMATION, REVIEW_DECIMATION, grouped_columns
 

@@ -9,9 +9,9 @@ import numpy as np
 from fastapi import FastAPI
 from sqlalchemy.orm import Session
 
+from cowalk.device import COLUMNS
 from cowalk.gait_analysis import heel_strike_indices
 from cowalk.gait_report import gait_report
-from cowalk.simulator.telemetry import COLUMNS
 from server.core.config import Settings
 from server.main import create_app
 from server.reports.accumulator import LegStrideArrays, StrideAccumulator, StrideArrays

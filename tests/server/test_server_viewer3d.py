@@ -22,8 +22,8 @@ import pytest
 from fastapi import FastAPI
 from starlette.websockets import WebSocketDisconnect
 
+from cowalk.device import COLUMNS
 from cowalk.simulator.orthosis import SimulatedOrthosis
-from cowalk.simulator.telemetry import COLUMNS
 from server.db.models import SessionState
 from server.live.hub import SampleBlock, TelemetryHub
 from server.recording.channels import REVIEW_DECIMATION, column_quantum

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from cowalk.controller import CONTROL_PERIOD_S, leg_gravity_torques
+from cowalk.device import LEFT, RIGHT
 from cowalk.dynamics import kernels
 from cowalk.dynamics.parameters import combine_body_parameters
 from cowalk.simulator import core
 from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig
 from cowalk.simulator.settings import DeviceSettings
-from cowalk.simulator.telemetry import LEFT, RIGHT
 
 DEVICE = combine_body_parameters(include_wearer=False)
 SUBSTEPS = 10

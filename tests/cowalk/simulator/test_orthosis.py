@@ -5,12 +5,12 @@ import pytest
 
 from cowalk.cable_differential import PulleyRatios, joint_from_pulley
 from cowalk.controller import CONTROL_PERIOD_S, AssistanceRamp, leg_gravity_torques
+from cowalk.device import COLUMNS, LEFT, RIGHT, SettingRangeError
 from cowalk.dynamics.parameters import combine_body_parameters
 from cowalk.errors import ParameterError
 from cowalk.simulator import core
 from cowalk.simulator.orthosis import SimulatedOrthosis, SimulationConfig, pack_reference
-from cowalk.simulator.settings import DeviceSettings, SettingRangeError
-from cowalk.simulator.telemetry import COLUMNS, LEFT, RIGHT
+from cowalk.simulator.settings import DeviceSettings
 from cowalk.simulator.wearer import WearerProfile
 
 
