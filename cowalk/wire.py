@@ -1,13 +1,12 @@
-"""The bridge <-> server link: message kinds and the binary telemetry batch (shared by both ends).
+"""The bridge <-> server link's binary telemetry batch (shared by both ends).
 
-Text frames are JSON objects with a ``type`` (``MessageType``). Telemetry travels in binary frames:
+Text frames are the typed messages of ``cowalk.link_protocol``. Telemetry travels in binary frames:
 a fixed little-endian header, then ``rows × columns`` float64 values row-major. The columns are named
 once per connection in the ``hello`` message, so the batch carries numbers only.
 """
 
 from __future__ import annotations
 
-import enum
 import struct
 from dataclasses import dataclass
 
@@ -15,10 +14,20 @@ import numpy as np
 import numpy.typing as npt
 
 from cowalk.errors import CowalkError
+from cowalk.link_protocol import PROTOCOL_VERSION
 
 FloatArray = npt.NDArray[np.float64]
+__all__ = [
+    "BATCH_HEADER",
+    "BATCH_MAGIC",
+    "MAX_BATCH_ROWS",
+    "PROTOCOL_VERSION",
+    "TelemetryBatch",
+    "WireError",
+    "decode_batch",
+    "encode_batch",
+]
 
-PROTOCOL_VERSION = 1
 BATCH_MAGIC = b"CWTB"
 BATCH_HEADER = struct.Struct("<4sHHIQ")
 """magic, protocol version, column count, row count, sequence number of the batch."""
@@ -28,20 +37,6 @@ MAX_BATCH_ROWS = 1000
 
 class WireError(CowalkError):
     """A link message that does not follow the protocol."""
-
-
-class MessageType(enum.StrEnum):
-    """``type`` of a JSON text frame."""
-
-    HELLO = "hello"  # bridge -> server: serial, protocol version, columns, rate
-    WELCOME = "welcome"  # server -> bridge: accepted, device id, keep-alive interval
-    STATUS = "status"  # bridge -> server: bridge status snapshot (about 1 Hz)
-    ALARM = "alarm"  # bridge -> server: an alarm raised or cleared on the bus
-    COMMAND = "command"  # server -> bridge: id, kind, payload
-    ACK = "ack"  # bridge -> server: command id, ok, applied settings or error
-    PING = "ping"  # either way: keep-alive
-    PONG = "pong"  # either way: answer to ping
-    ERROR = "error"  # server -> bridge: a refused message, then the server may close
 
 
 @dataclass(frozen=True)

@@ -2,65 +2,77 @@
 
 settings → ``set_assistance`` per leg, then ``set_gait_period``; start → the session's settings, then
 ``set_walking(True)``; resume → ``set_walking(True)``; pause and stop → ``set_walking(False)``. The answer is
-the controller's read-back (object 0x2010) or the error's text. A command older than ``max_age_s`` when
-it arrives is expired, not applied — except STOP, always applied (standing still is the safe state).
+the controller's read-back (object 0x2010) or the error's text.
+
+The rules of DESIGN §9, applied here whatever the server sends:
+
+- a command past its deadline (``ttl_s`` after it was received) is EXPIRED, never applied; STOP has no
+  deadline and is always applied;
+- once a STOP of a session is applied, every other command of that session is SUPERSEDED, not applied
+  (a START or RESUME that was queued behind a cut link can never overtake the STOP);
+- a command already carried out (re-sent after a reconnect whose ack was lost) is answered with the
+  outcome it had, never applied twice and never reported as failed or expired; STOP alone is applied
+  again every time it comes (standing still is idempotent, and a STOP must never be taken for a re-send).
+
+The runner's memory lives as long as the bridge's process, across any number of link reconnects.
 """
 
 from __future__ import annotations
 
-import enum
 import logging
 import math
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
+from cowalk.link_protocol import (
+    MAX_REPORTED_COMMANDS,
+    Ack,
+    AppliedValues,
+    Command,
+    CommandKind,
+    CommandOutcome,
+    SettingsValues,
+)
 from device_bridge.errors import BridgeError
 from device_bridge.settings import AppliedSettings, SettingsClient
 
 logger = logging.getLogger(__name__)
 
-COMMAND_MAX_AGE_S = 2.0
-"""A command older than this when it arrives is acknowledged as expired, not applied (except STOP), in s."""
 READBACK_WAIT_S = 10.0
 """Longest wait for a setting the controller has not taken yet (two strides at the slowest period), in s."""
 SETTLED_TOLERANCE = 1e-3
-_SETTING_KEYS = ("assistance_left", "assistance_right", "gait_period_s")
-
-
-class Outcome(enum.StrEnum):
-    """What became of a command."""
-
-    APPLIED = "applied"
-    EXPIRED = "expired"
-    FAILED = "failed"
+"""A read-back equals the request within the device's resolution: 1 per mille, 1 ms (0x2000, 0x2001)."""
+COMMAND_MEMORY = 1024
+"""Outcomes remembered by command id (answers to re-sent commands)."""
 
 
 @dataclass
 class _Followup:
     command_id: int
-    requested: dict[str, float]
+    requested: SettingsValues
     deadline_s: float
 
 
-def applied_fields(applied: AppliedSettings) -> dict[str, Any]:
+def applied_values(applied: AppliedSettings) -> AppliedValues:
     """The ``applied`` object of an ``ack`` (device units: fractions 0-1 and s)."""
-    return {
-        "assistance_left": applied.assistance_left,
-        "assistance_right": applied.assistance_right,
-        "gait_period_s": applied.gait_period_s,
-        "walking": applied.walking,
-    }
+    return AppliedValues(
+        assistance_left=applied.assistance_left,
+        assistance_right=applied.assistance_right,
+        gait_period_s=applied.gait_period_s,
+        walking=applied.walking,
+    )
 
 
-def _requested(payload: dict[str, Any]) -> dict[str, float]:
-    return {key: float(payload[key]) for key in _SETTING_KEYS}
-
-
-def _settled(requested: dict[str, float], applied: AppliedSettings) -> bool:
-    got = applied_fields(applied)
-    return all(math.isclose(got[key], value, abs_tol=SETTLED_TOLERANCE) for key, value in requested.items())
+def settled(requested: SettingsValues, applied: AppliedSettings) -> bool:
+    """Whether the read-back equals the request within the device's resolution."""
+    pairs = (
+        (requested.assistance_left, applied.assistance_left),
+        (requested.assistance_right, applied.assistance_right),
+        (requested.gait_period_s, applied.gait_period_s),
+    )
+    return all(math.isclose(want, got, abs_tol=SETTLED_TOLERANCE) for want, got in pairs)
 
 
 class CommandRunner:
@@ -68,71 +80,144 @@ class CommandRunner:
 
     Args:
         settings: returns the bridge's settings client (raises ``BridgeError`` if it has none).
-        max_age_s: commands older than this are expired, in s.
         clock: monotonic time in s.
     """
 
     def __init__(
         self,
         settings: Callable[[], SettingsClient],
-        max_age_s: float = COMMAND_MAX_AGE_S,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.settings = settings
-        self.max_age_s = max_age_s
         self.clock = clock
         self._followups: list[_Followup] = []
+        self._outcomes: OrderedDict[int, Ack] = OrderedDict()
+        self._stopped: OrderedDict[int, int] = OrderedDict()
+        """session id -> id of the first STOP applied for it."""
+        self.session_id: int | None = None
+        """The session the device runs (set by an applied START, cleared by its STOP)."""
+        self.wants_walking: bool | None = None
+        """What the last applied command asked (None: no command since the bridge started)."""
 
     @property
     def following(self) -> bool:
         """Whether a settings change still waits to read back as requested."""
         return bool(self._followups)
 
-    def execute(self, command: dict[str, Any]) -> tuple[dict[str, Any], Outcome]:
-        """Apply one ``command`` message; returns the ``ack`` fields and the outcome."""
-        command_id, kind = int(command.get("id") or 0), str(command.get("kind"))
-        payload = command.get("payload") or {}
-        age_s = float(command.get("age_s") or 0.0)
-        if kind != "stop" and age_s > self.max_age_s:
-            logger.warning("command %s (%s) expired: %.1f s old, not applied", command_id, kind, age_s)
-            error = f"expired: {age_s:.1f} s old when received (limit {self.max_age_s:g} s)"
-            return {"id": command_id, "ok": False, "expired": True, "error": error}, Outcome.EXPIRED
-        try:
-            applied = self._apply(kind, payload)
-        except (BridgeError, KeyError, TypeError, ValueError) as exc:
-            logger.warning("command %s (%s) failed: %s", command_id, kind, exc)
-            return {"id": command_id, "ok": False, "error": str(exc) or type(exc).__name__}, Outcome.FAILED
-        logger.info("command %s (%s) applied: %s", command_id, kind, applied)
-        if "change_id" in payload:
-            self._followups.clear()  # a newer change supersedes any still settling
-            requested = _requested(payload)
-            if not _settled(requested, applied):
-                self._followups.append(_Followup(command_id, requested, self.clock() + READBACK_WAIT_S))
-        return {"id": command_id, "ok": True, "applied": applied_fields(applied)}, Outcome.APPLIED
+    @property
+    def known_ids(self) -> frozenset[int]:
+        """Ids of the commands whose outcome is remembered."""
+        return frozenset(self._outcomes)
 
-    def _apply(self, kind: str, payload: dict[str, Any]) -> AppliedSettings:
+    def applied_command_ids(self) -> list[int]:
+        """Recently carried-out commands, oldest first (at most ``MAX_REPORTED_COMMANDS``)."""
+        applied = [i for i, ack in self._outcomes.items() if ack.outcome is CommandOutcome.APPLIED]
+        return applied[-MAX_REPORTED_COMMANDS:]
+
+    def stopped_session_ids(self) -> list[int]:
+        """Sessions a STOP was applied for, oldest first (at most ``MAX_REPORTED_COMMANDS``)."""
+        return list(self._stopped)[-MAX_REPORTED_COMMANDS:]
+
+    def execute(self, command: Command, received_s: float | None = None) -> Ack:
+        """Apply one command received at ``received_s`` (default now); returns its ``ack``."""
+        known = self._outcomes.get(command.id)
+        if known is not None and command.kind is not CommandKind.STOP:  # STOP is applied every time
+            logger.info(
+                "command %s (%s) re-sent: answered with its outcome %s", command.id, command.kind, known
+            )
+            return known
+        ack = self._decide(command, self.clock() if received_s is None else received_s)
+        self._remember(command, ack)
+        return ack
+
+    def _decide(self, command: Command, received_s: float) -> Ack:
+        if command.kind is not CommandKind.STOP:
+            stop_id = self._stopped.get(command.session_id)
+            if stop_id is not None:
+                logger.warning(
+                    "command %s (%s) refused: session stopped by STOP %s", command.id, command.kind, stop_id
+                )
+                error = f"not applied: the session was stopped (STOP command {stop_id} came first)"
+                return Ack(id=command.id, outcome=CommandOutcome.SUPERSEDED, error=error)
+            late_s = self.clock() - received_s
+            if command.ttl_s is not None and late_s >= command.ttl_s:
+                logger.warning(
+                    "command %s (%s) expired: %.2f s past its deadline",
+                    command.id,
+                    command.kind,
+                    late_s - command.ttl_s,
+                )
+                error = (
+                    f"not applied: it reached the device {command.age_s + late_s:.1f} s after it was "
+                    f"accepted, past its {command.age_s + command.ttl_s:.1f} s deadline"
+                )
+                return Ack(id=command.id, outcome=CommandOutcome.EXPIRED, error=error)
+        try:
+            applied = self._apply(command)
+        except (BridgeError, ValueError) as exc:
+            logger.warning("command %s (%s) failed: %s", command.id, command.kind, exc)
+            return Ack(
+                id=command.id, outcome=CommandOutcome.FAILED, error=str(exc)[:500] or type(exc).__name__
+            )
+        logger.info("command %s (%s) applied: %s", command.id, command.kind, applied)
+        is_settled = True
+        if command.settings is not None:
+            self._followups.clear()  # a newer change supersedes any still settling
+            if not settled(command.settings, applied):
+                is_settled = False
+                self._followups.append(
+                    _Followup(command.id, command.settings, self.clock() + READBACK_WAIT_S)
+                )
+        return Ack(
+            id=command.id, outcome=CommandOutcome.APPLIED, applied=applied_values(applied), settled=is_settled
+        )
+
+    def _remember(self, command: Command, ack: Ack) -> None:
+        self._outcomes[command.id] = ack
+        while len(self._outcomes) > COMMAND_MEMORY:
+            self._outcomes.popitem(last=False)
+        if ack.outcome is not CommandOutcome.APPLIED:
+            return
+        if command.kind is CommandKind.STOP:
+            self._stopped.setdefault(command.session_id, command.id)
+            while len(self._stopped) > COMMAND_MEMORY:
+                self._stopped.popitem(last=False)
+            if self.session_id in (None, command.session_id):
+                self.session_id = None
+            self.wants_walking = False
+            self._followups.clear()
+        elif command.kind is CommandKind.START:
+            self.session_id = command.session_id
+            self.wants_walking = True
+        elif command.kind is CommandKind.RESUME:
+            self.wants_walking = True
+        elif command.kind is CommandKind.PAUSE:
+            self.wants_walking = False
+
+    def _apply(self, command: Command) -> AppliedSettings:
         settings = self.settings()
-        if kind in ("stop", "pause"):
+        kind = command.kind
+        if kind in (CommandKind.STOP, CommandKind.PAUSE):
             return settings.set_walking(False)
-        if kind == "resume":
+        if kind is CommandKind.RESUME:
             return settings.set_walking(True)
-        if kind == "settings":
-            return self._apply_settings(settings, payload)
-        if kind == "start":
-            if "change_id" in payload:
-                self._apply_settings(settings, payload)
+        if command.settings is None and kind is CommandKind.SETTINGS:
+            raise BridgeError("a settings command without its settings")
+        if command.settings is not None:
+            self._apply_settings(settings, command.settings)
+        if kind is CommandKind.START:
             return settings.set_walking(True)
-        raise BridgeError(f"expected a command kind among settings/start/pause/resume/stop, got {kind!r}")
+        return settings.read_applied()
 
     @staticmethod
-    def _apply_settings(settings: SettingsClient, payload: dict[str, Any]) -> AppliedSettings:
+    def _apply_settings(settings: SettingsClient, values: SettingsValues) -> AppliedSettings:
         with settings.session():
-            settings.set_assistance("left", float(payload["assistance_left"]))
-            settings.set_assistance("right", float(payload["assistance_right"]))
-            return settings.set_gait_period(float(payload["gait_period_s"]))
+            settings.set_assistance("left", values.assistance_left)
+            settings.set_assistance("right", values.assistance_right)
+            return settings.set_gait_period(values.gait_period_s)
 
-    def followup_acks(self) -> list[dict[str, Any]]:
-        """Re-read the applied settings; the ``ack`` fields of changes now settled (or out of time)."""
+    def followup_acks(self) -> list[Ack]:
+        """Re-read the applied settings; acks of changes settled now or out of time (``settled`` False)."""
         try:
             applied = self.settings().read_applied()
         except BridgeError as exc:
@@ -140,8 +225,22 @@ class CommandRunner:
             return []
         now_s, acks, remaining = self.clock(), [], []
         for followup in self._followups:
-            if _settled(followup.requested, applied) or now_s >= followup.deadline_s:
-                acks.append({"id": followup.command_id, "ok": True, "applied": applied_fields(applied)})
+            is_settled = settled(followup.requested, applied)
+            if is_settled or now_s >= followup.deadline_s:
+                error = (
+                    None
+                    if is_settled
+                    else f"the controller had not taken every value after {READBACK_WAIT_S:g} s"
+                )
+                ack = Ack(
+                    id=followup.command_id,
+                    outcome=CommandOutcome.APPLIED,
+                    applied=applied_values(applied),
+                    settled=is_settled,
+                    error=error,
+                )
+                self._outcomes[followup.command_id] = ack
+                acks.append(ack)
             else:
                 remaining.append(followup)
         self._followups = remaining

@@ -1,45 +1,66 @@
 """``ServerLink``: the bridge's WebSocket link to the server (telemetry out, commands in), on its own thread.
 
-Protocol (``cowalk.wire``): ``hello`` {protocol_version, serial, columns, rate_hz} → ``welcome`` {device_id,
-keepalive_s, lost_timeout_s}; then binary telemetry batches every ``batch_ms``, a ``status`` about once a
-second, an ``alarm`` {state: raised|cleared, code, node, bus, text, severity} whenever the active set
-changes, a ``pong`` for every ``ping``, and an ``ack`` {id, ok, applied|error, expired} for every
-``command`` {id, kind, payload, age_s}. The device token goes in the ``X-Device-Token`` header.
+Protocol (``cowalk.link_protocol``, typed messages shared with the server): ``hello`` → ``welcome``; then a
+``device_state`` report before anything else (what the device does, its applied settings, its session and
+the commands it has carried out: the server reconciles the session to it), binary telemetry batches every
+``batch_ms``, a ``status`` about once a second, an ``alarm`` whenever the active set changes, a new
+``device_state`` whenever what the device does changes, a ``pong`` for every ``ping``, and an ``ack`` for
+every ``command`` (``CommandRunner`` applies the deadline, STOP-supersedes and re-send rules). The device
+token goes in the ``X-Device-Token`` header.
 
 Reaction to losing the server (nothing received for the ``lost_timeout_s`` of the welcome, or the socket
 closes):
 
 - the device keeps its current settings and keeps walking or standing as it was: the link is supervisory,
   not in the control loop (a therapist can always press the orthosis's own STOP);
-- a command is applied only if it is fresh (``link_commands``): one older than ``COMMAND_MAX_AGE_S``
-  when it arrives (it waited in the outbox while the link was down) is acknowledged as expired and not
-  applied — except STOP, which is always applied, since standing still is the safe state and the session
-  is already STOPPED on the server;
+- a command is applied only before its deadline (``link_commands``): one that waited in the outbox while
+  the link was down past it is acknowledged as expired and not applied — except STOP, which has no
+  deadline and is always applied, since standing still is the safe state;
 - samples produced while disconnected are drained and dropped (counted in ``LinkStats.samples_dropped``);
   the raw CAN recording, if any, keeps everything;
 - alarms raised or cleared meanwhile are reported after the reconnect (each once);
-- it reconnects with exponential backoff (``RECONNECT_MIN_S`` doubling to ``RECONNECT_MAX_S``).
+- it reconnects with exponential backoff (``RECONNECT_MIN_S`` doubling to ``RECONNECT_MAX_S``), reset once a
+  link has been up, so a link that drops after working is retried at once.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Literal
 
+from pydantic import BaseModel
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 from websockets.sync.client import ClientConnection, connect
 
-from cowalk.wire import MAX_BATCH_ROWS, PROTOCOL_VERSION, MessageType, TelemetryBatch, encode_batch
+from cowalk.link_protocol import (
+    Ack,
+    AlarmReport,
+    AlarmSeverityName,
+    BusReport,
+    Command,
+    CommandOutcome,
+    Error,
+    Hello,
+    LinkProtocolError,
+    NodeReport,
+    Ping,
+    Pong,
+    Status,
+    Welcome,
+    encode_message,
+    parse_message,
+)
+from cowalk.wire import MAX_BATCH_ROWS, PROTOCOL_VERSION, TelemetryBatch, encode_batch
 from device_bridge.alarms import Alarm, AlarmSource
 from device_bridge.bridge import Bridge
 from device_bridge.decoder import SAMPLE_COLUMNS
+from device_bridge.device_report import DeviceStateTracker
 from device_bridge.errors import BridgeError
-from device_bridge.link_commands import COMMAND_MAX_AGE_S, CommandRunner, Outcome
+from device_bridge.link_commands import CommandRunner
 
 logger = logging.getLogger(__name__)
 
@@ -72,7 +93,8 @@ class LinkStats:
         connects: links opened (welcome received).
         batches_sent, samples_sent: telemetry sent.
         samples_dropped: samples drained while no link was open (the bus recording keeps them).
-        commands_applied, commands_expired, commands_failed: commands by outcome.
+        commands_applied, commands_expired, commands_failed, commands_superseded: commands by outcome.
+        commands_resent: commands received again after they were carried out (answered, not re-applied).
         server_errors: ``error`` messages received from the server.
         device_id: the server's id of this device (from the welcome).
     """
@@ -85,6 +107,8 @@ class LinkStats:
     commands_applied: int = 0
     commands_expired: int = 0
     commands_failed: int = 0
+    commands_superseded: int = 0
+    commands_resent: int = 0
     server_errors: int = 0
     device_id: int | None = None
 
@@ -106,7 +130,6 @@ class ServerLink:
         token: the device token shown at registration.
         batch_ms: telemetry batch interval, in ms.
         serial: the device's serial (the server checks it against the token's device), None to skip.
-        command_max_age_s: commands older than this are expired, in s.
         clock: monotonic time in s.
     """
 
@@ -118,7 +141,6 @@ class ServerLink:
         batch_ms: float = 20.0,
         *,
         serial: str | None = None,
-        command_max_age_s: float = COMMAND_MAX_AGE_S,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.bridge = bridge
@@ -126,11 +148,11 @@ class ServerLink:
         self.token = token
         self.batch_s = batch_ms / 1000.0
         self.serial = serial
-        self.command_max_age_s = command_max_age_s
         self.clock = clock
         self.stats = LinkStats()
         self._reported: dict[_AlarmKey, Alarm] = {}
-        self.commands = CommandRunner(lambda: bridge.settings, command_max_age_s, clock)
+        self.commands = CommandRunner(lambda: bridge.settings, clock)
+        self.device_state = DeviceStateTracker(self.commands)
         self._sequence = 0
         self._lost_timeout_s = DEFAULT_LOST_TIMEOUT_S
         self._stop = threading.Event()
@@ -164,9 +186,9 @@ class ServerLink:
         backoff_s = RECONNECT_MIN_S
         failures = 0
         while not self._stop.is_set():
+            connects = self.stats.connects
             try:
                 self._connect_once()
-                backoff_s, failures = RECONNECT_MIN_S, 0
             except _LINK_DOWN as exc:
                 failures += 1
                 if failures == 1 or failures % 20 == 0:
@@ -179,6 +201,8 @@ class ServerLink:
                 if self.stats.connected:
                     logger.warning("server link lost; the device keeps its settings")
                 self.stats.connected = False
+            if self.stats.connects > connects:  # this link was up: retry at once, whatever ended it
+                backoff_s, failures = RECONNECT_MIN_S, 0
             self._drop_samples_for(backoff_s)
             backoff_s = min(2 * backoff_s, RECONNECT_MAX_S)
         logger.info("server link stopped: %s", self.stats)
@@ -231,10 +255,11 @@ class ServerLink:
                 next_status_s = now + STATUS_PERIOD_S
             if now >= next_alarms_s:
                 self._send_alarms(ws)
+                self._send_device_state(ws, only_if_changed=True)
                 next_alarms_s = now + ALARM_SCAN_S
             if self.commands.following and now >= next_readback_s:
                 for ack in self.commands.followup_acks():
-                    self._send(ws, MessageType.ACK, **ack)
+                    self._send(ws, ack)
                 next_readback_s = now + READBACK_POLL_S
             if now - last_rx_s > self._lost_timeout_s:
                 raise ServerLinkError(f"nothing from the server for {now - last_rx_s:.1f} s")
@@ -244,33 +269,48 @@ class ServerLink:
                 continue
             last_rx_s = self.clock()
             if isinstance(message, str):
-                self._on_text(ws, message)
+                self._on_text(ws, message, last_rx_s)
 
     def _handshake(self, ws: ClientConnection) -> None:
-        hello = {
-            "protocol_version": PROTOCOL_VERSION,
-            "serial": self.serial,
-            "columns": list(SAMPLE_COLUMNS),
-            "rate_hz": SAMPLE_RATE_HZ,
-        }
-        self._send(ws, MessageType.HELLO, **hello)
+        hello = Hello(
+            protocol_version=PROTOCOL_VERSION,
+            serial=self.serial,
+            columns=list(SAMPLE_COLUMNS),
+            rate_hz=SAMPLE_RATE_HZ,
+        )
+        self._send(ws, hello)
         deadline = self.clock() + WELCOME_TIMEOUT_S
         while True:
             text = ws.recv(timeout=max(0.0, deadline - self.clock()))
-            message = json.loads(text) if isinstance(text, str) else {}
-            if message.get("type") == MessageType.ERROR:
-                raise ServerLinkError(f"the server refused the hello: {message.get('error')}")
-            if message.get("type") == MessageType.WELCOME:
+            try:
+                message = parse_message(text)
+            except LinkProtocolError as error:
+                raise ServerLinkError(f"expected a welcome, got: {error}") from error
+            if isinstance(message, Error):
+                raise ServerLinkError(f"the server refused the hello: {message.error}")
+            if isinstance(message, Welcome):
                 break
-        self.stats.device_id = int(message["device_id"])
-        self._lost_timeout_s = float(message.get("lost_timeout_s", DEFAULT_LOST_TIMEOUT_S))
+        self.stats.device_id = message.device_id
+        self._lost_timeout_s = message.lost_timeout_s
         self._sequence = 0
         self.stats.connected = True
         self.stats.connects += 1
         logger.info("server link up: device %s (connection %s)", self.stats.device_id, self.stats.connects)
+        # What the device does, before anything else: the server reconciles the session to it.
+        self.device_state.forget()
+        self._send_device_state(ws, only_if_changed=False)
 
-    def _send(self, ws: ClientConnection, message_type: MessageType, /, **fields: Any) -> None:
-        ws.send(json.dumps({"type": message_type.value, **fields}, allow_nan=False, default=str))
+    def _send(self, ws: ClientConnection, message: BaseModel) -> None:
+        ws.send(encode_message(message))
+
+    def _send_device_state(self, ws: ClientConnection, *, only_if_changed: bool) -> None:
+        now_s = self.clock()
+        state = self.device_state.report(self.bridge.latest(), self.bridge.active_alarms(), now_s)
+        if not only_if_changed:
+            self.device_state.reported(state)
+            self._send(ws, state)
+        elif self.device_state.changed(state, now_s):
+            self._send(ws, state)
 
     def _send_batches(self, ws: ClientConnection) -> None:
         while True:
@@ -286,70 +326,81 @@ class ServerLink:
 
     def _send_status(self, ws: ClientConnection) -> None:
         status = self.bridge.status()
-        self._send(
-            ws,
-            MessageType.STATUS,
+        message = Status(
             time_s=status.time_s,
             samples_written=status.samples_written,
             overrun_rows=status.overrun_rows,
             lost_syncs=status.lost_syncs,
             malformed_total=sum(status.malformed.values()),
             buses=[
-                {"name": b.name, "frames_per_s": b.frames_per_s, "load_fraction": b.load_fraction}
+                BusReport(name=b.name, frames_per_s=b.frames_per_s, load_fraction=b.load_fraction)
                 for b in status.buses
             ],
-            nodes=[{"bus": n.bus, "node": n.node, "state": n.state.value} for n in status.nodes],
+            nodes=[NodeReport(bus=n.bus, node=n.node, state=n.state.value) for n in status.nodes],
             active_alarms=len(status.alarms),
             link=asdict(self.stats),
         )
+        self._send(ws, message)
 
     def _send_alarms(self, ws: ClientConnection) -> None:
         active = {_alarm_key(alarm): alarm for alarm in self.bridge.active_alarms()}
         for key, alarm in active.items():
             if key not in self._reported:
-                severity = "critical" if alarm.source is AlarmSource.HEARTBEAT else "warning"
+                severity: AlarmSeverityName = (
+                    "critical" if alarm.source is AlarmSource.HEARTBEAT else "warning"
+                )
                 self._send_alarm(ws, "raised", alarm, severity)
                 self._reported[key] = alarm
         for key in [key for key in self._reported if key not in active]:
             self._send_alarm(ws, "cleared", self._reported[key], "info")
             del self._reported[key]
 
-    def _send_alarm(self, ws: ClientConnection, state: str, alarm: Alarm, severity: str) -> None:
-        self._send(
-            ws,
-            MessageType.ALARM,
-            state=state,
-            code=alarm.code,
-            node=alarm.node,
-            bus=alarm.bus,
-            text=alarm.text,
-            severity=severity,
+    def _send_alarm(
+        self,
+        ws: ClientConnection,
+        state: Literal["raised", "cleared"],
+        alarm: Alarm,
+        severity: AlarmSeverityName,
+    ) -> None:
+        report = AlarmReport(
+            state=state, code=alarm.code, node=alarm.node, bus=alarm.bus, text=alarm.text, severity=severity
         )
+        self._send(ws, report)
 
     # -- from the server ---------------------------------------------------------------------------
 
-    def _on_text(self, ws: ClientConnection, text: str) -> None:
+    def _on_text(self, ws: ClientConnection, text: str, received_s: float) -> None:
         try:
-            message = json.loads(text)
-            kind = message["type"]
-        except (ValueError, KeyError, TypeError):
-            self.stats.server_errors += 1
-            return
-        if kind == MessageType.PING:
-            self._send(ws, MessageType.PONG, t=message.get("t"))
-        elif kind == MessageType.COMMAND:
-            ack, outcome = self.commands.execute(message)
-            self._count(outcome)
-            self._send(ws, MessageType.ACK, **ack)
-        elif kind == MessageType.ERROR:
+            message = parse_message(text)
+        except LinkProtocolError as error:
             self.stats.server_errors += 1
             if self.stats.server_errors % 100 == 1:
-                logger.warning("the server refused a message: %s", message.get("error"))
+                logger.warning("refused a message from the server: %s", error)
+            return
+        if isinstance(message, Ping):
+            self._send(ws, Pong(t=message.t))
+        elif isinstance(message, Command):
+            self._on_command(ws, message, received_s)
+        elif isinstance(message, Error):
+            self.stats.server_errors += 1
+            if self.stats.server_errors % 100 == 1:
+                logger.warning("the server refused a message: %s", message.error)
 
-    def _count(self, outcome: Outcome) -> None:
-        if outcome is Outcome.APPLIED:
+    def _on_command(self, ws: ClientConnection, command: Command, received_s: float) -> None:
+        resent = command.id in self.commands.known_ids
+        ack = self.commands.execute(command, received_s)
+        if resent:
+            self.stats.commands_resent += 1
+        else:
+            self._count(ack)
+        self._send(ws, ack)
+
+    def _count(self, ack: Ack) -> None:
+        if ack.outcome is CommandOutcome.APPLIED:
             self.stats.commands_applied += 1
-        elif outcome is Outcome.EXPIRED:
+        elif ack.outcome is CommandOutcome.EXPIRED:
             self.stats.commands_expired += 1
+        elif ack.outcome is CommandOutcome.SUPERSEDED:
+            self.stats.commands_superseded += 1
         else:
             self.stats.commands_failed += 1

@@ -54,6 +54,10 @@ class NotControllerError(ConflictError):
     """Only the session's controlling therapist may do this; others must take control first."""
 
 
+class NotRecordedError(ServerError):
+    """The server could not write what it must record (database or disk full, locked or gone)."""
+
+
 class BoundError(ServerError):
     """A value outside a bound; keeps the field, the value and the bound it broke.
 

@@ -69,14 +69,15 @@ def create_app(
     settings: Settings | None = None,
     *,
     clock: Clock = utc_now,
-    command_sink_factory: CommandSinkFactory = OutboxCommandSink,
+    command_sink_factory: CommandSinkFactory | None = None,
 ) -> FastAPI:
     """The COWALK server app; the database is migrated to the newest schema before it serves.
 
     Args:
         settings: configuration; None reads ``COWALK_*`` environment variables.
         clock: the UTC clock (tests inject one they move).
-        command_sink_factory: builds the per-request ``DeviceCommandSink`` (default: the outbox table).
+        command_sink_factory: builds the per-request ``DeviceCommandSink`` (default: the outbox table, with
+            ``settings.command_deadline_s``).
 
     Returns:
         The app; ``app.state`` holds ``settings``, ``engine``, ``session_factory``, ``clock``,
@@ -91,6 +92,7 @@ def create_app(
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         _app.state.recordings.recover_after_restart(_app.state.session_factory, clock)
+        _app.state.device_links.start()
         yield
         # On a worker thread: this loop must keep serving the relays while Viser closes their sockets.
         await run_in_threadpool(_app.state.viewer3d.close)
@@ -103,7 +105,10 @@ def create_app(
     app.state.engine = engine
     app.state.session_factory = database.session_factory
     app.state.clock = clock
-    app.state.command_sink_factory = command_sink_factory
+    deadline_s = settings.command_deadline_s
+    app.state.command_sink_factory = command_sink_factory or (
+        lambda db, clock: OutboxCommandSink(db, clock, deadline_s)
+    )
     app.state.hub = TelemetryHub()
     factory = database.session_factory
     app.state.viewer3d = Viewer3D(app.state.hub, session_states=lambda ids: session_states(factory, ids))

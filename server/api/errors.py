@@ -16,6 +16,7 @@ from server.errors import (
     ConflictError,
     NotAuthenticatedError,
     NotFoundError,
+    NotRecordedError,
     PermissionDeniedError,
     ServerError,
 )
@@ -28,6 +29,7 @@ _STATUS = (
     (PermissionDeniedError, 403),
     (NotFoundError, 404),
     (ConflictError, 409),
+    (NotRecordedError, 503),
 )
 _BOUND_KEYS = ("ge", "gt", "le", "lt", "min_length", "max_length", "pattern", "expected")
 

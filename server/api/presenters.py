@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
-from server.db.models import SettingChange, TherapySession
+from server.db.models import SettingChange, TherapySession, User
 from server.schemas.sessions import SessionPublic, SettingChangePublic, SettingValues
 from server.services.gait_units import speed_km_h
 from server.services.patients import get_patient
@@ -59,7 +59,11 @@ def session_public(db: Session, session: TherapySession) -> SessionPublic:
         requested=requested,
         applied=applied,
         applied_at=session.applied_at,
-        allowed_actions=allowed_actions(session.state),
+        allowed_actions=allowed_actions(session.state, session.pending_action),
+        pending_action=session.pending_action,
+        device_activity=session.device_activity,
+        device_halt_text=session.device_halt_text,
+        controller_name=_username(db, session.controller_id),
     )
 
 
@@ -98,4 +102,11 @@ def change_public(db: Session, change: SettingChange, stride_m: float | None = N
         ),
         applied=applied,
         applied_at=change.applied_at,
+        error=change.error,
+        requested_by_name=_username(db, change.requested_by_id),
     )
+
+
+def _username(db: Session, user_id: int | None) -> str | None:
+    user = None if user_id is None else db.get(User, user_id)
+    return None if user is None else user.username

@@ -33,6 +33,8 @@ class Settings(BaseSettings):
         link_lost_timeout_s: silence after which a device is LOST and the "device link silent" alarm is
             raised, in s; must exceed ``link_keepalive_s`` (the default is 3 missed pings). The bridge
             uses the same value to give up on a silent server.
+        command_deadline_s: a start, pause, resume or settings command not applied this long after it was
+            accepted never is (STOP has no deadline), in s.
     """
 
     model_config = SettingsConfigDict(env_prefix="COWALK_", extra="ignore")
@@ -48,6 +50,7 @@ class Settings(BaseSettings):
     web_dir: Path = DEFAULT_WEB_DIR
     link_keepalive_s: float = Field(default=1.0, gt=0, le=60)
     link_lost_timeout_s: float = Field(default=3.0, gt=0, le=600)
+    command_deadline_s: float = Field(default=5.0, gt=0, le=60)
 
     @model_validator(mode="after")
     def _lost_timeout_exceeds_keepalive(self) -> Settings:

@@ -9,7 +9,10 @@ from typing import Any
 from sqlalchemy import JSON, Boolean, Enum, Float, ForeignKey, Integer, String
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
+from cowalk.link_protocol import CommandKind
 from server.db.types import UtcDateTime
+
+__all__ = ["CommandKind"]
 
 
 class Base(DeclarativeBase):
@@ -46,31 +49,42 @@ class SessionState(enum.StrEnum):
     STOPPED = "STOPPED"
     RECOVERED = "RECOVERED"
     """Found RUNNING/PAUSED after a server restart; the device's state must be re-established."""
+    HALTED = "HALTED"
+    """The device stopped walking by itself (``device_halt_text`` says why); RESUME walks again."""
 
 
 class SettingChangeState(enum.StrEnum):
     """A setting change's progress: sent, confirmed by the device's read-back, or overtaken."""
 
     PENDING = "PENDING"
+    """Sent (or waiting to be); the device has not confirmed every value yet."""
     APPLIED = "APPLIED"
+    """The device's read-back equals the request within its resolution."""
     SUPERSEDED = "SUPERSEDED"
-
-
-class CommandKind(enum.StrEnum):
-    """What an outbox command asks the device to do."""
-
-    START = "start"
-    PAUSE = "pause"
-    RESUME = "resume"
-    STOP = "stop"
-    SETTINGS = "settings"
+    """A newer change (or a STOP) took its place before it was applied."""
+    FAILED = "FAILED"
+    """The device refused it or did not reach it (``error`` says why); the applied values stand."""
+    EXPIRED = "EXPIRED"
+    """Not delivered before its deadline: never applied."""
 
 
 class CommandState(enum.StrEnum):
-    """An outbox command's delivery state."""
+    """An outbox command's life: pending until the device says what it did, or its deadline passes."""
 
     PENDING = "PENDING"
-    ACKED = "ACKED"
+    """Waiting to be sent, or sent and not answered yet (``sent_at``)."""
+    APPLIED = "APPLIED"
+    """The device carried it out."""
+    FAILED = "FAILED"
+    """The device tried and could not (``error``)."""
+    EXPIRED = "EXPIRED"
+    """Its deadline passed before it reached the device: never applied."""
+    CANCELLED = "CANCELLED"
+    """A STOP of its session was accepted first: never applied."""
+    SUPERSEDED = "SUPERSEDED"
+    """It reached the device after a STOP of its session: refused there, never applied."""
+    UNANSWERED = "UNANSWERED"
+    """Sent, then no answer by its deadline: the device's next report says whether it was carried out."""
 
 
 class AlarmSeverity(enum.StrEnum):
@@ -177,6 +191,13 @@ class TherapySession(Base):
     applied_assistance_right: Mapped[float | None] = mapped_column(Float, default=None)
     applied_gait_period_s: Mapped[float | None] = mapped_column(Float, default=None)
     applied_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+    pending_action: Mapped[str | None] = mapped_column(String(16), default=None)
+    """A start, pause or resume accepted and not yet reported done by the device (its command's kind)."""
+    device_activity: Mapped[str | None] = mapped_column(String(16), default=None)
+    """What the device last reported it does (``cowalk.link_protocol.DeviceActivity``)."""
+    device_halt_text: Mapped[str | None] = mapped_column(String(512), default=None)
+    """Why the device halted, in words (while HALTED)."""
+    device_reported_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
 
 
 class SettingChange(Base):
@@ -199,12 +220,15 @@ class SettingChange(Base):
     applied_assistance_right: Mapped[float | None] = mapped_column(Float, default=None)
     applied_gait_period_s: Mapped[float | None] = mapped_column(Float, default=None)
     applied_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+    error: Mapped[str | None] = mapped_column(String(512), default=None)
+    """Why it failed, expired or was superseded, in words."""
 
 
 class DeviceCommand(Base):
     """The outbox: commands waiting for a device's bridge to fetch and acknowledge.
 
-    ``priority`` orders delivery, lowest first (STOP is 0).
+    ``priority`` orders delivery, lowest first (STOP is 0). ``deadline_at`` is when it stops being worth
+    applying (None: STOP, which is always applied).
     """
 
     __tablename__ = "device_commands"
@@ -219,6 +243,10 @@ class DeviceCommand(Base):
     state: Mapped[CommandState] = mapped_column(_enum(CommandState))
     created_at: Mapped[datetime] = mapped_column(UtcDateTime)
     acked_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+    deadline_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+    sent_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+    error: Mapped[str | None] = mapped_column(String(512), default=None)
+    """Why it was not applied, in words."""
 
 
 class Alarm(Base):

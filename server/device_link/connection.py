@@ -1,9 +1,13 @@
 """One bridge's WebSocket link: hello/welcome, telemetry to the hub, commands out, acks back, keep-alive.
 
-Three coroutines share the socket: the receive loop (telemetry, status, alarms, acks, pongs), the command
-pusher (outbox polled every ``COMMAND_POLL_S``, STOP first), and the keep-alive (a ``ping`` every
-``keepalive_s``; the link is closed once silent for ``lost_timeout_s``). Database work goes to the thread
-pool. A bad frame is counted and answered with an ``error``; it never closes the link.
+Three coroutines share the socket: the receive loop (telemetry, status, alarms, acks, device-state reports,
+pongs), the command pusher (outbox read when woken by a new command, at least every ``COMMAND_POLL_S``,
+STOP first), and the keep-alive (a ``ping`` every ``keepalive_s``; the link is closed once silent for
+``lost_timeout_s``). Nothing is sent to the device before its first ``device_state`` report has been
+reconciled (``command_outcomes.reconcile``): no stale command is replayed to a device that already did
+it. A STOP can also go out at once, before the database has it (``send_stop_now``). Database work goes to
+the thread pool. A bad frame is counted and answered with an ``error``; it never closes the link. A link
+replaced by a newer one of the same device publishes nothing more and closes.
 """
 
 from __future__ import annotations
@@ -15,25 +19,45 @@ import time
 from collections.abc import Coroutine
 from typing import Any
 
+from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
-from cowalk.wire import PROTOCOL_VERSION, MessageType, WireError, decode_batch
+from cowalk.link_protocol import (
+    PROTOCOL_VERSION,
+    Ack,
+    AlarmReport,
+    Command,
+    CommandKind,
+    DeviceState,
+    Error,
+    Hello,
+    LinkProtocolError,
+    Ping,
+    Pong,
+    Status,
+    Welcome,
+    encode_message,
+    parse_message,
+)
+from cowalk.wire import WireError, decode_batch
 from server.core.clock import Clock
 from server.device_link import store
-from server.device_link.errors import LinkProtocolError
-from server.device_link.messages import Ack, AlarmReport, Hello, parse_text, text_frame, validate
 from server.device_link.store import DeviceRef, SessionFactory
 from server.device_link.supervisor import LinkCounters, LinkSupervisor
 from server.errors import ServerError
 from server.live.hub import SampleBlock, TelemetryHub
+from server.services.command_outcomes import Event
 
 logger = logging.getLogger(__name__)
 
 HELLO_TIMEOUT_S = 5.0
 """A connection that has not said hello by then is closed, in s."""
-COMMAND_POLL_S = 0.05
-"""The outbox is polled this often (20 Hz), in s."""
+COMMAND_POLL_S = 0.25
+"""The outbox is read at least this often, in s (a new command wakes the pusher at once)."""
+RECONCILE_WAIT_S = 3.0
+"""Longest wait for the bridge's first ``device_state`` before commands go out anyway, in s."""
+
 CLOSE_POLICY = 1008
 CLOSE_SILENT = 1011
 CLOSE_REPLACED = 4000
@@ -65,6 +89,11 @@ class DeviceLink:
         self._in_flight: set[int] = set()
         self._send_lock = asyncio.Lock()
         self._last_rx_s = time.monotonic()
+        self._wake = asyncio.Event()
+        self._reconciled = asyncio.Event()
+        self._urgent_ids: set[int] = set()
+        self._answered: set[int] = set()
+        self._loop: asyncio.AbstractEventLoop | None = None
 
     @property
     def counters(self) -> LinkCounters:
@@ -81,13 +110,17 @@ class DeviceLink:
         except WebSocketDisconnect:
             return
         self.columns = tuple(hello.columns)
+        self._loop = asyncio.get_running_loop()
         # On a worker thread: a restored link clears its link-silent alarm in the database.
-        self.generation = await run_in_threadpool(self.supervisor.connected, self.device)
+        self.generation = await run_in_threadpool(
+            self.supervisor.connected, self.device, self.wake, self.send_stop_now
+        )
         await self._send(
-            MessageType.WELCOME,
-            device_id=self.device.id,
-            keepalive_s=self.supervisor.keepalive_s,
-            lost_timeout_s=self.supervisor.lost_timeout_s,
+            Welcome(
+                device_id=self.device.id,
+                keepalive_s=self.supervisor.keepalive_s,
+                lost_timeout_s=self.supervisor.lost_timeout_s,
+            )
         )
         tasks = [
             asyncio.create_task(self._guarded(self._push_commands())),
@@ -123,7 +156,9 @@ class DeviceLink:
         text = message.get("text")
         if text is None:
             raise LinkProtocolError("expected a hello text frame first, got a binary frame")
-        hello = validate(Hello, parse_text(text))
+        hello = parse_message(text)
+        if not isinstance(hello, Hello):
+            raise LinkProtocolError(f"expected a hello first, got a {hello.type!r} message")
         if hello.protocol_version != PROTOCOL_VERSION:
             raise LinkProtocolError(
                 f"expected protocol version {PROTOCOL_VERSION}, the bridge speaks {hello.protocol_version}"
@@ -139,7 +174,7 @@ class DeviceLink:
     async def _refuse(self, reason: str) -> None:
         logger.warning("device %s link refused: %s", self.device.serial, reason)
         with contextlib.suppress(Exception):
-            await self._send(MessageType.ERROR, error=reason)
+            await self._send(Error(error=reason[:500]))
             await self.websocket.close(code=CLOSE_POLICY, reason=reason[:120])
 
     # -- receive -----------------------------------------------------------------------------------
@@ -148,6 +183,9 @@ class DeviceLink:
         while True:
             message = await self.websocket.receive()
             if message["type"] == "websocket.disconnect":
+                return
+            if not self.supervisor.is_current(self.device.id, self.generation):
+                await self._close(CLOSE_REPLACED, "a newer link of this device took over")
                 return
             self._last_rx_s = time.monotonic()
             self.supervisor.seen(self.device.id)
@@ -169,7 +207,7 @@ class DeviceLink:
                     counters.decode_errors,
                     error,
                 )
-            await self._send(MessageType.ERROR, error=str(error), decode_errors=counters.decode_errors)
+            await self._send(Error(error=str(error)[:500], decode_errors=counters.decode_errors))
             return
         if self._next_sequence is not None and batch.sequence != self._next_sequence:
             counters.sequence_gaps += 1
@@ -182,38 +220,38 @@ class DeviceLink:
 
     async def _on_text(self, text: str) -> None:
         try:
-            message = parse_text(text)
-            await self._dispatch(message)
+            await self._dispatch(parse_message(text))
         except LinkProtocolError as error:
             self.counters.protocol_errors += 1
             if self.counters.protocol_errors % _LOG_EVERY == 1:
                 logger.warning("device %s: refused message: %s", self.device.serial, error)
-            await self._send(MessageType.ERROR, error=str(error))
+            await self._send(Error(error=str(error)[:500]))
         except ServerError as error:
             logger.warning("device %s: %s", self.device.serial, error)
-            await self._send(MessageType.ERROR, error=str(error))
+            await self._send(Error(error=str(error)[:500]))
         except Exception:  # a bug must cost one message, not the link
             self.counters.protocol_errors += 1
             logger.exception("device %s: handling a message failed: %.80s", self.device.serial, text)
-            await self._send(MessageType.ERROR, error="the server could not handle this message")
+            await self._send(Error(error="the server could not handle this message"))
 
-    async def _dispatch(self, message: dict[str, Any]) -> None:
-        kind = message["type"]
-        if kind == MessageType.PING:
-            await self._send(MessageType.PONG, t=message.get("t"))
-        elif kind == MessageType.STATUS:
-            status = {key: value for key, value in message.items() if key != "type"}
+    async def _dispatch(self, message: BaseModel) -> None:
+        if isinstance(message, Ping):
+            await self._send(Pong(t=message.t))
+        elif isinstance(message, Status):
+            status = message.model_dump(mode="json", exclude={"type"})
             self.supervisor.set_status(self.device.id, status)
             self.hub.publish_event(self.device.id, {"type": "status", **status})
-        elif kind == MessageType.ALARM:
-            await self._on_alarm(validate(AlarmReport, message))
-        elif kind == MessageType.ACK:
-            await self._on_ack(validate(Ack, message))
-        elif kind != MessageType.PONG:
-            raise LinkProtocolError(f"a bridge does not send {kind!r} messages")
+        elif isinstance(message, AlarmReport):
+            await self._on_alarm(message)
+        elif isinstance(message, Ack):
+            await self._on_ack(message)
+        elif isinstance(message, DeviceState):
+            await self._on_device_state(message)
+        elif not isinstance(message, Pong):
+            raise LinkProtocolError(f"a bridge does not send {message.type!r} messages")  # type: ignore[attr-defined]
 
     async def _on_alarm(self, report: AlarmReport) -> None:
-        event: dict[str, Any] = {"type": "alarm", **report.model_dump(exclude={"type"})}
+        event: dict[str, Any] = {"type": "alarm", **report.model_dump(mode="json", exclude={"type"})}
         if report.state == "raised":
             event["alarm_id"] = await run_in_threadpool(
                 store.store_alarm, self.session_factory, self.clock, self.device.id, report
@@ -230,30 +268,85 @@ class DeviceLink:
         self.hub.publish_event(self.device.id, event)
 
     async def _on_ack(self, ack: Ack) -> None:
-        self._in_flight.discard(ack.id)
-        event = await run_in_threadpool(
-            store.acknowledge, self.session_factory, self.clock, self.device.id, ack
+        self._answered.add(ack.id)  # never sent again on this link, whatever a racing outbox read says
+        if ack.id in self._urgent_ids:
+            self._urgent_ids.discard(ack.id)
+            logger.info("device %s: urgent STOP %s answered %s", self.device.serial, ack.id, ack.outcome)
+            self._publish([{"type": "urgent_stop", "command_id": ack.id, "outcome": ack.outcome.value}])
+            return
+        events = await run_in_threadpool(
+            store.settle_ack, self.session_factory, self.clock, self.device.id, ack
         )
-        if event["type"] == "command_failed":
+        if ack.outcome.value != "applied":
             logger.warning("device %s did not apply command %s: %s", self.device.serial, ack.id, ack.error)
-        self.hub.publish_event(self.device.id, event)
+        self._publish(events)
+
+    async def _on_device_state(self, report: DeviceState) -> None:
+        events = await run_in_threadpool(
+            store.reconcile, self.session_factory, self.clock, self.device.id, report
+        )
+        self._reconciled.set()
+        self.wake()
+        self.hub.publish_event(self.device.id, {"type": "device_state", **report.model_dump(mode="json")})
+        self._publish(events)
+
+    def _publish(self, events: list[Event]) -> None:
+        for event in events:
+            self.hub.publish_event(self.device.id, event)
 
     # -- send --------------------------------------------------------------------------------------
 
-    async def _send(self, message_type: MessageType, /, **fields: Any) -> None:
+    async def _send(self, message: BaseModel) -> None:
         async with self._send_lock:
-            await self.websocket.send_text(text_frame(message_type, **fields))
+            await self.websocket.send_text(encode_message(message))
+
+    def wake(self) -> None:
+        """A command is waiting: send it now (thread-safe)."""
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self._wake.set)
+
+    def send_stop_now(self, session_id: int, urgent_id: int) -> None:
+        """Sends a STOP of ``session_id`` at once, before it is in the database (thread-safe).
+
+        The bridge applies every STOP (STOP has no deadline and is never taken as a re-send), so this
+        one and the outbox's own STOP that follows are both harmless; this one cannot be held up by a
+        database that is busy, locked or full.
+        """
+        if self._loop is None:
+            return
+        command = Command(id=urgent_id, kind=CommandKind.STOP, session_id=session_id, age_s=0.0, ttl_s=None)
+        self._urgent_ids.add(urgent_id)
+        self._loop.call_soon_threadsafe(
+            lambda: self._loop.create_task(self._send_urgent(command)) if self._loop else None
+        )
+
+    async def _send_urgent(self, command: Command) -> None:
+        try:
+            await self._send(command)
+            logger.warning("device %s: urgent STOP %s sent", self.device.serial, command.id)
+        except Exception:
+            logger.exception("device %s: urgent STOP %s could not be sent", self.device.serial, command.id)
 
     async def _push_commands(self) -> None:
         failures = 0
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(RECONCILE_WAIT_S):
+                await self._reconciled.wait()
+        if not self._reconciled.is_set():
+            logger.warning(
+                "device %s sent no device_state in %.0f s: sending commands",
+                self.device.serial,
+                RECONCILE_WAIT_S,
+            )
         while self.supervisor.is_current(self.device.id, self.generation):
+            self._wake.clear()
             try:
                 commands = await run_in_threadpool(
-                    store.pending,
+                    store.deliverable,
                     self.session_factory,
                     self.clock,
                     self.device.id,
-                    frozenset(self._in_flight),
+                    frozenset(self._in_flight | self._answered),
                 )
             except Exception:  # a database hiccup must not end command delivery (STOP among it)
                 failures += 1
@@ -263,11 +356,19 @@ class DeviceLink:
             if commands is None:
                 await self._close(CLOSE_POLICY, "the device token was revoked")
                 return
+            commands = [c for c in commands if c.id not in self._answered]
             for command in commands:
                 self._in_flight.add(command.id)
-                await self._send(MessageType.COMMAND, **command.wire())
+                await self._send(command)
                 logger.info("device %s: sent %s command %s", self.device.serial, command.kind, command.id)
-            await asyncio.sleep(COMMAND_POLL_S)
+            if commands:
+                with contextlib.suppress(Exception):  # only bookkeeping: a sent command is UNANSWERED later
+                    await run_in_threadpool(
+                        store.mark_sent, self.session_factory, self.clock, [c.id for c in commands]
+                    )
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(COMMAND_POLL_S):
+                    await self._wake.wait()
 
     async def _keep_alive(self) -> None:
         while True:
@@ -278,7 +379,7 @@ class DeviceLink:
             if time.monotonic() - self._last_rx_s > self.supervisor.lost_timeout_s:
                 await self._close(CLOSE_SILENT, "the bridge went silent")
                 return
-            await self._send(MessageType.PING, t=time.time())
+            await self._send(Ping(t=time.time()))
 
     async def _close(self, code: int, reason: str) -> None:
         logger.warning("device %s link closed by the server: %s", self.device.serial, reason)

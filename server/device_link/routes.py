@@ -25,7 +25,7 @@ router = APIRouter(tags=["device link"])
 
 @router.websocket("/devices/link")
 async def device_link(websocket: WebSocket) -> None:
-    """A bridge's link (protocol in ``cowalk.wire`` and ``server.device_link.messages``)."""
+    """A bridge's link (messages in ``cowalk.link_protocol``, telemetry batches in ``cowalk.wire``)."""
     state = websocket.app.state
     device = await run_in_threadpool(
         store.authenticate, state.session_factory, websocket.headers.get(DEVICE_TOKEN_HEADER)

@@ -7,19 +7,18 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from cowalk.link_protocol import Ack, AlarmReport, Command, DeviceState
 from server.core.clock import Clock
-from server.db.models import AlarmSeverity, Device, DeviceCommand, TherapySession
+from server.db.models import AlarmSeverity, Device
 from server.db.repositories import TherapySessionRepository
-from server.device_link.messages import Ack, AlarmReport
 from server.errors import NotAuthenticatedError, NotFoundError
 from server.schemas.alarms import DeviceAlarmCreate
-from server.schemas.sessions import SettingsAppliedReport
-from server.services import alarms, devices, setting_changes
-from server.services.commands import ack_command, pending_commands
+from server.services import alarms, command_outcomes, commands, devices
+from server.services.command_outcomes import Event
+from server.services.commands import wire_command
 
 logger = logging.getLogger(__name__)
 
@@ -36,35 +35,6 @@ class DeviceRef:
     serial: str
 
 
-@dataclass(frozen=True)
-class OutgoingCommand:
-    """A pending outbox command, ready for the wire.
-
-    Attributes:
-        id: the command's id (the bridge acknowledges it by id).
-        kind: ``CommandKind`` value.
-        payload: the command's payload (settings in device units, with ``change_id``).
-        session_id: the session it belongs to.
-        age_s: server time since the command was queued, in s (the bridge refuses stale ones).
-    """
-
-    id: int
-    kind: str
-    payload: dict[str, Any]
-    session_id: int
-    age_s: float
-
-    def wire(self) -> dict[str, Any]:
-        """The fields of the ``command`` message."""
-        return {
-            "id": self.id,
-            "kind": self.kind,
-            "payload": self.payload,
-            "session_id": self.session_id,
-            "age_s": round(self.age_s, 3),
-        }
-
-
 def authenticate(factory: SessionFactory, token: str | None) -> DeviceRef | None:
     """The device owning ``token``, or None (missing, unknown or revoked)."""
     if not token:
@@ -77,15 +47,10 @@ def authenticate(factory: SessionFactory, token: str | None) -> DeviceRef | None
         return DeviceRef(device.id, device.serial)
 
 
-def _of(command: DeviceCommand, clock: Clock) -> OutgoingCommand:
-    age_s = max(0.0, (clock() - command.created_at).total_seconds())
-    return OutgoingCommand(command.id, command.kind.value, dict(command.payload), command.session_id, age_s)
-
-
-def pending(
+def deliverable(
     factory: SessionFactory, clock: Clock, device_id: int, skip: frozenset[int]
-) -> list[OutgoingCommand] | None:
-    """The device's pending commands (STOP first, then oldest first), except those in ``skip``.
+) -> list[Command] | None:
+    """The device's commands to send now (STOP first, then in the order accepted), except ``skip``.
 
     Returns:
         The commands, or None if the device was deleted or its token revoked (the link must end).
@@ -94,45 +59,32 @@ def pending(
         device = db.get(Device, device_id)
         if device is None or device.revoked_at is not None:
             return None
-        return [_of(c, clock) for c in pending_commands(db, device) if c.id not in skip]
+        now = clock()
+        return [wire_command(c, now) for c in commands.deliverable(db, device_id, now) if c.id not in skip]
 
 
-def acknowledge(factory: SessionFactory, clock: Clock, device_id: int, ack: Ack) -> dict[str, Any]:
-    """Marks a command received; a settings read-back also goes through ``report_applied``.
-
-    Returns:
-        The hub event describing the outcome (``settings_applied``, ``command_failed`` or ``command_acked``).
-
-    Raises:
-        NotFoundError: unknown command, or one of another device, or a change of another session.
-    """
+def mark_sent(factory: SessionFactory, clock: Clock, command_ids: list[int]) -> None:
+    """Notes that these commands went out (past its deadline a sent command is UNANSWERED, not EXPIRED)."""
     with factory() as db:
-        device = db.get(Device, device_id)
-        if device is None:
-            raise NotFoundError("device", device_id)
-        command = ack_command(db, clock, device, ack.id)
-        base = {"command_id": command.id, "kind": command.kind.value, "session_id": command.session_id}
-        if not ack.ok:
-            return {"type": "command_failed", **base, "error": ack.error, "expired": ack.expired}
-        change_id = command.payload.get("change_id")
-        if ack.applied is None or change_id is None:
-            return {"type": "command_acked", **base}
-        session = db.get(TherapySession, command.session_id)
-        if session is None:
-            raise NotFoundError("session", command.session_id)
-        report = SettingsAppliedReport(
-            change_id=int(change_id),
-            assistance_left=ack.applied.assistance_left,
-            assistance_right=ack.applied.assistance_right,
-            gait_period_s=ack.applied.gait_period_s,
-        )
-        change = setting_changes.report_applied(db, clock, device, session, report)
-        return {
-            "type": "settings_applied",
-            **base,
-            "change_id": change.id,
-            **report.model_dump(exclude={"change_id"}),
-        }
+        command_outcomes.mark_sent(db, clock, command_ids)
+
+
+def settle_ack(factory: SessionFactory, clock: Clock, device_id: int, ack: Ack) -> list[Event]:
+    """The device's answer to a command (``command_outcomes.settle_ack``); returns the hub events."""
+    with factory() as db:
+        return command_outcomes.settle_ack(db, clock, device_id, ack)
+
+
+def reconcile(factory: SessionFactory, clock: Clock, device_id: int, report: DeviceState) -> list[Event]:
+    """The device's own report of what it does (``command_outcomes.reconcile``); returns the hub events."""
+    with factory() as db:
+        return command_outcomes.reconcile(db, clock, device_id, report)
+
+
+def expire_due(factory: SessionFactory, clock: Clock) -> list[tuple[int, Event]]:
+    """Settles the commands past their deadline (``command_outcomes.expire_due``)."""
+    with factory() as db:
+        return command_outcomes.expire_due(db, clock)
 
 
 def store_alarm(factory: SessionFactory, clock: Clock, device_id: int, report: AlarmReport) -> int:
@@ -164,7 +116,11 @@ def clear_alarm(factory: SessionFactory, clock: Clock, device_id: int, report: A
 
 def _alarm_data(report: AlarmReport) -> DeviceAlarmCreate:
     return DeviceAlarmCreate(
-        code=report.code, node=report.node, bus=report.bus, text=report.text, severity=report.severity
+        code=report.code,
+        node=report.node,
+        bus=report.bus,
+        text=report.text,
+        severity=AlarmSeverity(report.severity),
     )
 
 

@@ -32,6 +32,10 @@ LINK_LOST_TIMEOUT_S = 3.0
 """Default silence after which a device is LOST (3 missed pings), in s (``Settings.link_lost_timeout_s``)."""
 WATCHDOG_PERIOD_S = 0.1
 """The watchdog looks at every device this often, in s (more often for a lost timeout under 1 s)."""
+EXPIRY_PERIOD_S = 0.25
+"""Commands past their deadline are settled this often, in s (every screen hears within about that)."""
+URGENT_STOP_ID_BASE = 1 << 40
+"""Ids of STOPs sent before they are written (``stop_now``): far above any database row id."""
 WATCHDOG_CHECKS_PER_TIMEOUT = 10
 """The watchdog looks at least this many times per lost timeout (a LOST is late by 1/10 of it at most)."""
 
@@ -78,6 +82,8 @@ class _Record:
     generation: int
     counters: LinkCounters = field(default_factory=LinkCounters)
     status: dict[str, Any] | None = None
+    wake: Callable[[], None] | None = None
+    stop_now: Callable[[int, int], None] | None = None
 
 
 class LinkSupervisor:
@@ -122,11 +128,24 @@ class LinkSupervisor:
         self._generation = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._urgent = 0
+        self._next_expiry_s = 0.0
+        self._expiry_failures = 0
 
     # -- what connections report -------------------------------------------------------------------
 
-    def connected(self, device: DeviceRef) -> int:
+    def connected(
+        self,
+        device: DeviceRef,
+        wake: Callable[[], None] | None = None,
+        stop_now: Callable[[int, int], None] | None = None,
+    ) -> int:
         """A link of ``device`` said hello; returns its generation (newer links replace older ones).
+
+        Args:
+            device: the link's device.
+            wake: tells the link a command waits in the outbox (thread-safe).
+            stop_now: sends ``(session_id, urgent_id)`` STOP on the link at once (thread-safe).
 
         Blocking: a link back after a loss clears the link-silent alarm in the database.
         """
@@ -142,6 +161,7 @@ class LinkSupervisor:
                 self.monotonic(),
                 self._generation,
             )
+            record.wake, record.stop_now = wake, stop_now
             record.counters.connections += 1
             generation = self._generation
         self._ensure_watchdog()
@@ -180,6 +200,33 @@ class LinkSupervisor:
             record = self._records.get(device_id)
             if record is not None:
                 record.status = status
+
+    # -- what others ask -------------------------------------------------------------------------
+
+    def wake(self, device_id: int) -> None:
+        """A command for the device was committed: its link sends it now, not at its next poll."""
+        with self._lock:
+            record = self._records.get(device_id)
+            wake = None if record is None or record.state is not LinkState.CONNECTED else record.wake
+        if wake is not None:
+            wake()
+
+    def stop_now(self, device_id: int, session_id: int) -> bool:
+        """Sends a STOP of the session on the device's link at once, before anything is written.
+
+        Returns:
+            Whether a connected link took it (False: no link; the outbox's STOP goes when one comes).
+        """
+        with self._lock:
+            record = self._records.get(device_id)
+            connected = record is not None and record.state is LinkState.CONNECTED
+            send = record.stop_now if record is not None and connected else None
+            self._urgent += 1
+            urgent_id = URGENT_STOP_ID_BASE + (int(time.time()) % 1_000_000) * 1000 + self._urgent % 1000
+        if send is None:
+            return False
+        send(session_id, urgent_id)
+        return True
 
     # -- what others read --------------------------------------------------------------------------
 
@@ -248,6 +295,10 @@ class LinkSupervisor:
             }
             self.hub.publish_event(device.id, event)
 
+    def start(self) -> None:
+        """Start the watchdog thread (at app start-up: commands expire even before any device links)."""
+        self._ensure_watchdog()
+
     def _ensure_watchdog(self) -> None:
         with self._lock:
             if self._thread is not None or self._stop.is_set():
@@ -261,6 +312,23 @@ class LinkSupervisor:
                 self.check()
             except Exception:
                 logger.exception("device link watchdog failed")
+            try:
+                self.expire_commands()
+            except Exception as error:  # a database hiccup: try again next period, say so now and then
+                self._expiry_failures += 1
+                if self._expiry_failures % 100 == 1:
+                    logger.warning("expiring commands failed (%s times): %s", self._expiry_failures, error)
+
+    def expire_commands(self, now_s: float | None = None) -> int:
+        """Settles, every ``EXPIRY_PERIOD_S``, the commands past their deadline; returns how many events."""
+        now = self.monotonic() if now_s is None else now_s
+        if now < self._next_expiry_s:
+            return 0
+        self._next_expiry_s = now + EXPIRY_PERIOD_S
+        events = store.expire_due(self.session_factory, self.clock)
+        for device_id, event in events:
+            self.hub.publish_event(device_id, event)
+        return len(events)
 
     def close(self) -> None:
         """Stop the watchdog thread (at app shutdown)."""

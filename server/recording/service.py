@@ -317,7 +317,11 @@ class RecordingService:
             recovered.append(session_id)
             with session_factory() as db:
                 session = TherapySessionRepository(db).get(session_id)
-                if session is not None and session.state in (SessionState.RUNNING, SessionState.PAUSED):
+                if session is not None and session.state in (
+                    SessionState.RUNNING,
+                    SessionState.PAUSED,
+                    SessionState.HALTED,
+                ):
                     sessions.recover(db, clock, session)
         if recovered:
             logger.warning("recovered %s recordings cut short: sessions %s", len(recovered), recovered)

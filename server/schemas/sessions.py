@@ -8,13 +8,12 @@ from typing import Annotated
 from pydantic import BaseModel, Field
 
 from server.db.models import SessionState, SettingChangeState
-from server.schemas.common import DbId, Fraction
+from server.schemas.common import DbId
 
 Percent = Annotated[
     float, Field(ge=0.0, le=100.0, allow_inf_nan=False, description="Assistance in percent, 0-100.")
 ]
 SpeedKmH = Annotated[float, Field(gt=0.0, le=20.0, allow_inf_nan=False, description="Gait speed in km/h.")]
-PeriodS = Annotated[float, Field(ge=0.1, le=60.0, allow_inf_nan=False, description="Gait period in s.")]
 
 
 class SessionCreate(BaseModel):
@@ -63,6 +62,19 @@ class SessionPublic(BaseModel):
     applied: SettingValues | None
     applied_at: datetime | None
     allowed_actions: list[str] = Field(description="Actions the state machine allows now.")
+    pending_action: str | None = Field(
+        default=None,
+        description="A start, pause or resume accepted and not yet reported done by the device: the state "
+        "changes when the device says it did it.",
+    )
+    device_activity: str | None = Field(
+        default=None,
+        description="What the device last reported it does: walking, standing, halted or unknown.",
+    )
+    device_halt_text: str | None = Field(
+        default=None, description="While HALTED: why the device stopped, and what gets it walking again."
+    )
+    controller_name: str | None = Field(default=None, description="The controlling therapist's username.")
 
 
 class SessionsPublic(BaseModel):
@@ -84,6 +96,10 @@ class SettingChangePublic(BaseModel):
     requested: SettingValues
     applied: SettingValues | None
     applied_at: datetime | None
+    error: str | None = Field(
+        default=None, description="Why it failed, expired or was superseded, in words (None otherwise)."
+    )
+    requested_by_name: str | None = Field(default=None, description="Who asked for it (username).")
 
 
 class SettingChangesPublic(BaseModel):
@@ -91,12 +107,3 @@ class SettingChangesPublic(BaseModel):
 
     data: list[SettingChangePublic]
     count: int
-
-
-class SettingsAppliedReport(BaseModel):
-    """The device's read-back of a change, in device units (what ``DeviceSettings`` holds)."""
-
-    change_id: DbId
-    assistance_left: Fraction
-    assistance_right: Fraction
-    gait_period_s: PeriodS

@@ -1,20 +1,32 @@
-"""The seam between the clinic's rules and the device link: ``DeviceCommandSink`` and its outbox."""
+"""The seam between the clinic's rules and the device link: ``DeviceCommandSink`` and its outbox.
+
+Every command gets its deadline when it is accepted (``COMMAND_DEADLINE_S``; STOP has none) and stays
+PENDING until the device says what it did. Accepting a STOP cancels, in the same transaction, every other
+pending command of its session: nothing accepted before a STOP can reach the device after it from here
+(and the bridge refuses any command of a session it has applied a STOP for, should one be in flight).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from datetime import datetime, timedelta
 from typing import Any, Protocol
 
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
+from cowalk.link_protocol import Command, SettingsValues
 from server.core.clock import Clock
-from server.db.models import CommandKind, CommandState, Device, DeviceCommand, SettingChange
+from server.db.models import CommandKind, CommandState, DeviceCommand, SettingChange
 from server.db.repositories import DeviceCommandRepository
-from server.errors import NotFoundError
 
 STOP_PRIORITY = 0
 """Delivered before anything else."""
 NORMAL_PRIORITY = 10
+COMMAND_DEADLINE_S = 5.0
+"""A start, pause, resume or settings command not applied this long after it was accepted never is, in s."""
+ANSWER_GRACE_S = 5.0
+"""A command sent before its deadline but not answered this long after it is UNANSWERED, in s."""
 
 
 class DeviceCommandSink(Protocol):
@@ -24,93 +36,138 @@ class DeviceCommandSink(Protocol):
     deliver it only after that transaction commits.
     """
 
-    def send_settings(self, device_id: int, session_id: int, change: SettingChange) -> None:
+    def send_settings(self, device_id: int, session_id: int, change: SettingChange) -> DeviceCommand:
         """Asks the device to apply ``change``'s requested values."""
 
     def send_transition(
-        self, device_id: int, session_id: int, kind: CommandKind, payload: dict[str, Any]
-    ) -> None:
-        """Asks the device to start, pause or resume the session."""
+        self, device_id: int, session_id: int, kind: CommandKind, change: SettingChange | None
+    ) -> DeviceCommand:
+        """Asks the device to start (with ``change``'s values), pause or resume the session."""
 
-    def send_stop(self, device_id: int, session_id: int) -> None:
-        """Asks the device to stop the session, ahead of every other command."""
+    def send_stop(self, device_id: int, session_id: int) -> DeviceCommand:
+        """Asks the device to stop the session, ahead of and instead of every other pending command."""
 
 
 def settings_payload(change: SettingChange) -> dict[str, Any]:
-    """A change's requested values in device units (the fields of ``DeviceSettings``)."""
-    return {
-        "change_id": change.id,
-        "assistance_left": change.requested_assistance_left,
-        "assistance_right": change.requested_assistance_right,
-        "gait_period_s": change.requested_gait_period_s,
-    }
+    """A change's requested values as a command's payload (device units)."""
+    values = SettingsValues(
+        assistance_left=change.requested_assistance_left,
+        assistance_right=change.requested_assistance_right,
+        gait_period_s=change.requested_gait_period_s,
+    )
+    return {"change_id": change.id, "settings": values.model_dump()}
+
+
+def wire_command(command: DeviceCommand, now: datetime) -> Command:
+    """A command row as the link's ``command`` message at ``now``."""
+    payload = command.payload or {}
+    settings = payload.get("settings")
+    ttl_s = None if command.deadline_at is None else (command.deadline_at - now).total_seconds()
+    return Command(
+        id=command.id,
+        kind=command.kind,
+        session_id=command.session_id,
+        settings=None if settings is None else SettingsValues.model_validate(settings),
+        change_id=payload.get("change_id"),
+        age_s=max(0.0, (now - command.created_at).total_seconds()),
+        ttl_s=ttl_s,
+    )
 
 
 class OutboxCommandSink:
     """``DeviceCommandSink`` writing rows of ``device_commands`` in the caller's transaction.
 
-    The bridge link fetches them (``pending``) and acknowledges them (``ack``).
+    The bridge link fetches them (``deliverable``) and settles them (``server.services.command_outcomes``).
+
+    Args:
+        db: the caller's database session.
+        clock: UTC clock.
+        deadline_s: the deadline of every command but STOP, in s after it is accepted.
     """
 
-    def __init__(self, db: Session, clock: Clock) -> None:
+    def __init__(self, db: Session, clock: Clock, deadline_s: float = COMMAND_DEADLINE_S) -> None:
         self.db = db
         self.clock = clock
+        self.deadline_s = deadline_s
 
     def _enqueue(
         self,
         device_id: int,
         session_id: int,
         kind: CommandKind,
-        priority: int,
         payload: dict[str, Any],
         change_id: int | None = None,
-    ) -> None:
-        DeviceCommandRepository(self.db).add(
+    ) -> DeviceCommand:
+        now = self.clock()
+        is_stop = kind is CommandKind.STOP
+        return DeviceCommandRepository(self.db).add(
             DeviceCommand(
                 device_id=device_id,
                 session_id=session_id,
                 kind=kind,
-                priority=priority,
+                priority=STOP_PRIORITY if is_stop else NORMAL_PRIORITY,
                 payload=payload,
                 setting_change_id=change_id,
                 state=CommandState.PENDING,
-                created_at=self.clock(),
+                created_at=now,
+                deadline_at=None if is_stop else now + timedelta(seconds=self.deadline_s),
             )
         )
 
-    def send_settings(self, device_id: int, session_id: int, change: SettingChange) -> None:
+    def send_settings(self, device_id: int, session_id: int, change: SettingChange) -> DeviceCommand:
         """Queues a SETTINGS command."""
-        self._enqueue(
-            device_id, session_id, CommandKind.SETTINGS, NORMAL_PRIORITY, settings_payload(change), change.id
-        )
+        return self._enqueue(device_id, session_id, CommandKind.SETTINGS, settings_payload(change), change.id)
 
     def send_transition(
-        self, device_id: int, session_id: int, kind: CommandKind, payload: dict[str, Any]
-    ) -> None:
-        """Queues a START, PAUSE or RESUME command."""
-        self._enqueue(device_id, session_id, kind, NORMAL_PRIORITY, payload)
+        self, device_id: int, session_id: int, kind: CommandKind, change: SettingChange | None
+    ) -> DeviceCommand:
+        """Queues a START (with the session's initial settings), PAUSE or RESUME command."""
+        payload = {} if change is None else settings_payload(change)
+        return self._enqueue(device_id, session_id, kind, payload, None if change is None else change.id)
 
-    def send_stop(self, device_id: int, session_id: int) -> None:
-        """Queues a STOP command at the highest priority."""
-        self._enqueue(device_id, session_id, CommandKind.STOP, STOP_PRIORITY, {})
+    def send_stop(self, device_id: int, session_id: int) -> DeviceCommand:
+        """Cancels the session's pending commands, then queues a STOP at the highest priority."""
+        stop = self._enqueue(device_id, session_id, CommandKind.STOP, {})
+        self.db.execute(
+            update(DeviceCommand)
+            .where(
+                DeviceCommand.session_id == session_id,
+                DeviceCommand.state == CommandState.PENDING,
+                DeviceCommand.kind != CommandKind.STOP,
+            )
+            .values(
+                state=CommandState.CANCELLED,
+                acked_at=self.clock(),
+                error=f"cancelled: STOP (command {stop.id}) was pressed before it reached the device",
+            )
+        )
+        return stop
 
 
-def pending_commands(db: Session, device: Device, limit: int = 100) -> Sequence[DeviceCommand]:
-    """The device's unacknowledged commands, STOP first, then oldest first."""
-    return DeviceCommandRepository(db).pending_for_device(device.id, limit)
+def deliverable(db: Session, device_id: int, now: datetime, limit: int = 100) -> Sequence[DeviceCommand]:
+    """The device's pending commands still worth sending: STOP first, then in the order accepted.
 
-
-def ack_command(db: Session, clock: Clock, device: Device, command_id: int) -> DeviceCommand:
-    """Marks one of the device's commands as received (idempotent) and commits.
-
-    Raises:
-        NotFoundError: unknown command, or one addressed to another device.
+    A command past its deadline is not among them (``command_outcomes.expire_due`` settles it).
     """
-    command = DeviceCommandRepository(db).get(command_id)
-    if command is None or command.device_id != device.id:
-        raise NotFoundError("command", command_id)
-    if command.state == CommandState.PENDING:
-        command.state = CommandState.ACKED
-        command.acked_at = clock()
-        db.commit()
-    return command
+    return db.scalars(
+        select(DeviceCommand)
+        .where(
+            DeviceCommand.device_id == device_id,
+            DeviceCommand.state == CommandState.PENDING,
+            (DeviceCommand.deadline_at.is_(None)) | (DeviceCommand.deadline_at > now),
+        )
+        .order_by(DeviceCommand.priority, DeviceCommand.id)
+        .limit(limit)
+    ).all()
+
+
+def pending_of_device(db: Session, device_id: int) -> Sequence[DeviceCommand]:
+    """Every PENDING or UNANSWERED command of the device, oldest first."""
+    return db.scalars(
+        select(DeviceCommand)
+        .where(
+            DeviceCommand.device_id == device_id,
+            DeviceCommand.state.in_((CommandState.PENDING, CommandState.UNANSWERED)),
+        )
+        .order_by(DeviceCommand.id)
+    ).all()

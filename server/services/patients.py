@@ -5,10 +5,11 @@ from __future__ import annotations
 import secrets
 from typing import Any
 
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.core.clock import Clock
-from server.db.models import Patient, User
+from server.db.models import Patient, TherapySession, User
 from server.db.repositories import PatientRepository
 from server.errors import BoundError, NotFoundError
 from server.schemas.patients import PatientCreate, PatientUpdate
@@ -21,6 +22,7 @@ from server.services.gait_units import (
     TOLERANCE,
     default_stride_length_m,
     device_speed_bounds_km_h,
+    speed_km_h,
 )
 
 PRESCRIPTION_FIELDS = (
@@ -97,6 +99,51 @@ def get_patient(db: Session, patient_id: int) -> Patient:
     return patient
 
 
+def _check_active_sessions(db: Session, patient_id: int, values: dict[str, Any]) -> None:
+    """A prescription may not be narrowed below what one of the patient's active sessions runs.
+
+    Raises:
+        BoundError: kind ``active_session``, naming the session, the field and the value it runs.
+    """
+    active = db.scalars(
+        select(TherapySession).where(
+            TherapySession.patient_id == patient_id, TherapySession.active_device_id.is_not(None)
+        )
+    ).all()
+    for session in active:
+        running = {
+            "assistance_left": 100
+            * _applied_or_requested(session.applied_assistance_left, session.requested_assistance_left),
+            "assistance_right": 100
+            * _applied_or_requested(session.applied_assistance_right, session.requested_assistance_right),
+            "gait_speed": speed_km_h(
+                values["stride_length_m"],
+                _applied_or_requested(session.applied_gait_period_s, session.requested_gait_period_s),
+            ),
+        }
+        for name, value in running.items():
+            scale = 1.0 if name == "gait_speed" else 100.0
+            suffix = "_km_h" if name == "gait_speed" else ""
+            low, high = values[f"{name}_min{suffix}"] * scale, values[f"{name}_max{suffix}"] * scale
+            if low - TOLERANCE <= value <= high + TOLERANCE:
+                continue
+            unit = "km/h" if name == "gait_speed" else "%"
+            label = name.replace("_", " ")
+            raise BoundError(
+                f"{name}_{'min' if value < low else 'max'}{suffix}",
+                round(value, 3),
+                {"min": round(low, 3), "max": round(high, 3), "session_id": session.id},
+                "active_session",
+                f"session {session.id} runs at {label} {value:.3g} {unit}, outside the new range "
+                f"{low:.3g}-{high:.3g} {unit}: bring the session inside it first (or stop it), then narrow "
+                "the prescription",
+            )
+
+
+def _applied_or_requested(applied: float | None, requested: float) -> float:
+    return requested if applied is None else applied
+
+
 def create_patient(db: Session, clock: Clock, actor: User, data: PatientCreate) -> Patient:
     """Creates a patient with a generated pseudonymous code (``P-<year>-<id:04d>``) and commits.
 
@@ -139,6 +186,7 @@ def update_patient(db: Session, clock: Clock, actor: User, patient_id: int, data
     changes = data.model_dump(exclude_none=True)
     values = {**old, **changes}
     check_prescription(values)
+    _check_active_sessions(db, patient_id, values)
     for field, value in changes.items():
         setattr(patient, field, value)
     patient.updated_at = clock()

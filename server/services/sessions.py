@@ -1,4 +1,10 @@
-"""Therapy sessions: the state machine, one controlling therapist, one active session per device."""
+"""Therapy sessions: the state machine, one controlling therapist, one active session per device.
+
+A therapist's start, pause or resume is a request: it queues the device's command and marks the session
+``pending_action``; the state moves when the device reports it did it (``command_outcomes``). STOP is the
+exception: it is never refused, the session is STOPPED and its device freed at once, and every pending
+command of the session is cancelled in the same transaction.
+"""
 
 from __future__ import annotations
 
@@ -21,7 +27,7 @@ from server.db.models import (
 from server.db.repositories import DeviceRepository, SettingChangeRepository, TherapySessionRepository
 from server.errors import ConflictError, IllegalTransitionError, NotControllerError, NotFoundError
 from server.services import audit
-from server.services.commands import DeviceCommandSink, settings_payload
+from server.services.commands import DeviceCommandSink
 from server.services.gait_units import gait_period_s
 from server.services.patients import get_patient
 from server.services.setting_changes import SettingTargets, check_settings
@@ -50,11 +56,18 @@ TRANSITIONS: dict[tuple[SessionState, SessionAction], SessionState] = {
     (SessionState.PAUSED, SessionAction.STOP): SessionState.STOPPED,
     (SessionState.PAUSED, SessionAction.RECOVER): SessionState.RECOVERED,
     (SessionState.RECOVERED, SessionAction.PAUSE): SessionState.PAUSED,
+    (SessionState.RECOVERED, SessionAction.RESUME): SessionState.RUNNING,
     (SessionState.RECOVERED, SessionAction.STOP): SessionState.STOPPED,
+    (SessionState.HALTED, SessionAction.RESUME): SessionState.RUNNING,
+    (SessionState.HALTED, SessionAction.PAUSE): SessionState.PAUSED,
+    (SessionState.HALTED, SessionAction.STOP): SessionState.STOPPED,
+    (SessionState.HALTED, SessionAction.RECOVER): SessionState.RECOVERED,
 }
 """Every legal (state, action) → new state; anything else is refused with 409. STOPPED is terminal."""
 
-ACTIVE_STATES = frozenset({SessionState.RUNNING, SessionState.PAUSED, SessionState.RECOVERED})
+ACTIVE_STATES = frozenset(
+    {SessionState.RUNNING, SessionState.PAUSED, SessionState.RECOVERED, SessionState.HALTED}
+)
 """States in which the session holds its device."""
 TERMINAL_STATES = frozenset({SessionState.STOPPED})
 _CONTROLLER_ACTIONS = frozenset({SessionAction.PAUSE, SessionAction.RESUME})
@@ -65,8 +78,14 @@ _COMMAND_OF_ACTION = {
 }
 
 
-def allowed_actions(state: SessionState) -> list[str]:
-    """Actions a client may ask for in ``state`` (server-internal ones left out)."""
+def allowed_actions(state: SessionState, pending_action: str | None = None) -> list[str]:
+    """Actions a client may ask for in ``state`` (server-internal ones left out).
+
+    While a start, pause or resume waits for the device only STOP is offered (always, even when stopped:
+    a second STOP is delivered too).
+    """
+    if pending_action is not None or state is SessionState.STOPPED:
+        return [SessionAction.STOP.value]
     return [
         action.value
         for (from_state, action) in TRANSITIONS
@@ -165,11 +184,6 @@ def create_session(
     return session
 
 
-def _start_payload(db: Session, session: TherapySession) -> dict[str, object]:
-    latest = SettingChangeRepository(db).for_session(session.id)[-1]
-    return settings_payload(latest)
-
-
 def transition(
     db: Session,
     clock: Clock,
@@ -178,40 +192,48 @@ def transition(
     session: TherapySession,
     action: SessionAction,
 ) -> TherapySession:
-    """Starts, pauses or resumes a session, queues the device command, audits and commits.
+    """Asks the device to start, pause or resume the session: queues the command, audits and commits.
 
-    START makes the actor the controller; PAUSE and RESUME need the controller.
+    The state changes when the device reports the command done; until then ``pending_action`` says what
+    was asked. START makes the actor the controller and claims the device; PAUSE and RESUME need the
+    controller.
 
     Raises:
         IllegalTransitionError: not allowed from the current state.
+        ConflictError: another start, pause or resume still waits for the device; or START while the
+            device has another active session.
         NotControllerError: PAUSE/RESUME by someone other than the controller.
-        ConflictError: START while the device has another active session.
     """
     if action in (SessionAction.STOP, SessionAction.RECOVER):
         raise ValueError(f"use stop() or recover() for {action.value}")
     new_state = next_state(session, action)
+    if session.pending_action is not None:
+        raise ConflictError(
+            f"session {session.id} still waits for the device to {session.pending_action}; "
+            "wait for its answer (a few seconds at most) or press STOP"
+        )
     if action in _CONTROLLER_ACTIONS and session.controller_id != actor.id:
         raise NotControllerError(
-            f"session {session.id} is controlled by user {session.controller_id}; take control first"
+            f"session {session.id} is controlled by another therapist; take control first"
         )
-    old_state = session.state
+    change = None
     if action == SessionAction.START:
         _claim_device(db, session)
         session.controller_id = actor.id
         session.started_at = clock()
-    session.state = new_state
-    payload = _start_payload(db, session) if action == SessionAction.START else {}
-    sink.send_transition(session.device_id, session.id, _COMMAND_OF_ACTION[action], payload)
+        change = SettingChangeRepository(db).for_session(session.id)[-1]
+    session.pending_action = _COMMAND_OF_ACTION[action].value
+    command = sink.send_transition(session.device_id, session.id, _COMMAND_OF_ACTION[action], change)
     audit.record(
         db,
         clock,
         action=f"session.{action.value}",
         target=f"session:{session.id}",
-        outcome="ok",
+        outcome="requested",
         user=actor,
         session_id=session.id,
-        old={"state": old_state.value},
-        requested={"state": new_state.value},
+        old={"state": session.state.value},
+        requested={"state": new_state.value, "command_id": command.id},
     )
     db.commit()
     return session
@@ -234,21 +256,32 @@ def _claim_device(db: Session, session: TherapySession) -> None:
 def stop(
     db: Session, clock: Clock, sink: DeviceCommandSink, actor: User, session: TherapySession
 ) -> TherapySession:
-    """STOP: any logged-in role, any state, idempotent; a priority command if the device was in use.
+    """STOP: any logged-in role, any state, never refused; commits.
+
+    The session is STOPPED and its device freed at once; every pending command of the session is
+    cancelled in the same transaction and a STOP command queued ahead of everything. A STOP of a session
+    already stopped is delivered again (nothing says the first one reached the device), unless another
+    session now holds the device.
 
     Returns:
         The session, STOPPED.
     """
     old_state = session.state
+    outcome = "ok"
+    send = old_state in ACTIVE_STATES or session.active_device_id is not None
     if old_state in TERMINAL_STATES:
-        outcome = "already_stopped"
+        holder = TherapySessionRepository(db).active_on_device(session.device_id)
+        outcome = "repeated"
+        send = session.started_at is not None and holder is None
     else:
-        outcome = "ok"
         session.state = next_state(session, SessionAction.STOP)
         session.stopped_at = clock()
         session.active_device_id = None
-        if old_state in ACTIVE_STATES:
-            sink.send_stop(session.device_id, session.id)
+    session.pending_action = None
+    command_id = None
+    if send:
+        command_id = sink.send_stop(session.device_id, session.id).id
+        _supersede_pending_changes(db, session, command_id)
     audit.record(
         db,
         clock,
@@ -258,11 +291,18 @@ def stop(
         user=actor,
         session_id=session.id,
         old={"state": old_state.value},
-        requested={"state": SessionState.STOPPED.value},
+        requested={"state": SessionState.STOPPED.value, "command_id": command_id},
     )
     db.commit()
     logger.info("session %s stopped by %s (was %s)", session.id, actor.username, old_state.value)
     return session
+
+
+def _supersede_pending_changes(db: Session, session: TherapySession, stop_id: int) -> None:
+    for change in SettingChangeRepository(db).for_session(session.id):
+        if change.state is SettingChangeState.PENDING:
+            change.state = SettingChangeState.SUPERSEDED
+            change.error = f"cancelled: STOP (command {stop_id}) was pressed before the device applied it"
 
 
 def take_control(db: Session, clock: Clock, actor: User, session: TherapySession) -> TherapySession:
@@ -273,7 +313,7 @@ def take_control(db: Session, clock: Clock, actor: User, session: TherapySession
     """
     if actor.role not in (Role.THERAPIST, Role.ADMIN):
         raise ValueError("only therapists and admins control sessions")
-    if session.state not in ACTIVE_STATES:
+    if session.state not in ACTIVE_STATES and session.pending_action is None:
         raise ConflictError(
             f"session {session.id} is {session.state.value}: control can be taken only while it is active"
         )

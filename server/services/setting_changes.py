@@ -9,7 +9,6 @@ from sqlalchemy.orm import Session
 
 from server.core.clock import Clock
 from server.db.models import (
-    Device,
     Patient,
     SessionState,
     SettingChange,
@@ -18,8 +17,7 @@ from server.db.models import (
     User,
 )
 from server.db.repositories import SettingChangeRepository
-from server.errors import BoundError, ConflictError, NotControllerError, NotFoundError
-from server.schemas.sessions import SettingsAppliedReport
+from server.errors import BoundError, ConflictError, NotControllerError
 from server.services import audit
 from server.services.commands import DeviceCommandSink
 from server.services.gait_units import (
@@ -39,7 +37,7 @@ MAX_ASSISTANCE_STEP_PCT = 20.0
 """Largest assistance change per request, in percentage points."""
 MAX_SPEED_STEP_KM_H = 0.5
 """Largest gait speed change per request, in km/h."""
-SETTABLE_STATES = frozenset({SessionState.RUNNING, SessionState.PAUSED})
+SETTABLE_STATES = frozenset({SessionState.RUNNING, SessionState.PAUSED, SessionState.HALTED})
 
 
 @dataclass(frozen=True)
@@ -162,6 +160,24 @@ def targets_of(session: TherapySession, patient: Patient) -> SettingTargets:
     )
 
 
+def applied_targets_of(session: TherapySession, patient: Patient) -> SettingTargets:
+    """What the device reports it applies, in API units; the request where nothing was read back yet.
+
+    Step limits are checked from here (DESIGN §9): a request that expired never moved the device, so the
+    next one is a step from where the device is, not from where it was asked to go.
+    """
+    left = session.applied_assistance_left
+    right = session.applied_assistance_right
+    period = session.applied_gait_period_s
+    return SettingTargets(
+        (left if left is not None else session.requested_assistance_left) * 100,
+        (right if right is not None else session.requested_assistance_right) * 100,
+        speed_km_h(
+            patient.stride_length_m, period if period is not None else session.requested_gait_period_s
+        ),
+    )
+
+
 def _require_controller(session: TherapySession, actor: User) -> None:
     if session.controller_id != actor.id:
         raise NotControllerError(
@@ -188,10 +204,11 @@ def request_settings(
     """
     if session.state not in SETTABLE_STATES:
         raise ConflictError(
-            f"session {session.id} is {session.state.value}: settings change only while RUNNING or PAUSED"
+            f"session {session.id} is {session.state.value}: settings change only while it runs, is paused "
+            "or halted"
         )
     _require_controller(session, actor)
-    old = targets_of(session, patient)
+    old = applied_targets_of(session, patient)
     check_settings(patient, requested, old)
     change = SettingChange(
         session_id=session.id,
@@ -222,46 +239,4 @@ def request_settings(
         requested=requested.fields(),
     )
     db.commit()
-    return change
-
-
-def report_applied(
-    db: Session, clock: Clock, device: Device, session: TherapySession, report: SettingsAppliedReport
-) -> SettingChange:
-    """Records the device's read-back of a change: APPLIED, values and time; older pending ones SUPERSEDED.
-
-    Raises:
-        NotFoundError: unknown change, or one of another session; or the session is not on this device.
-    """
-    if session.device_id != device.id:
-        raise NotFoundError("session", session.id)
-    changes = SettingChangeRepository(db)
-    change = changes.get(report.change_id)
-    if change is None or change.session_id != session.id:
-        raise NotFoundError("setting change", report.change_id)
-    now = clock()
-    change.state = SettingChangeState.APPLIED
-    change.applied_assistance_left = report.assistance_left
-    change.applied_assistance_right = report.assistance_right
-    change.applied_gait_period_s = report.gait_period_s
-    change.applied_at = now
-    for older in changes.pending_before(session.id, change.id):
-        older.state = SettingChangeState.SUPERSEDED
-    session.applied_assistance_left = report.assistance_left
-    session.applied_assistance_right = report.assistance_right
-    session.applied_gait_period_s = report.gait_period_s
-    session.applied_at = now
-    applied = report.model_dump(exclude={"change_id"})
-    audit.record(
-        db,
-        clock,
-        action="session.settings_applied",
-        target=f"setting_change:{change.id}",
-        outcome="applied",
-        device=device,
-        session_id=session.id,
-        applied=applied,
-    )
-    db.commit()
-    logger.info("session %s: device %s applied setting change %s", session.id, device.serial, change.id)
     return change

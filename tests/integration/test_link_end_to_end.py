@@ -210,8 +210,12 @@ def test_a_therapist_sets_assistance_sees_it_applied_stops_and_a_dead_bridge_rai
             assert http.post(f"{API}/sessions/{session_id}/stop", headers=therapist).status_code == 200
             assert _until_simulated(device, lambda: not device.orthosis.applied_settings().walking, 3.0)
             stops = [c for c in _commands(served) if c.kind is CommandKind.STOP]
-            assert _until(lambda: all(c.state is CommandState.ACKED for c in _commands(served)), EVENTUALLY_S)
+            assert _until(
+                lambda: all(c.state is CommandState.APPLIED for c in _commands(served)), EVENTUALLY_S
+            )
             assert len(stops) == 1
+            # The STOP went out twice: at once on the link, then from the outbox; both were applied.
+            assert _until(lambda: link.stats.commands_applied >= 4, EVENTUALLY_S)
             assert link.stats.samples_sent > 1000
         finally:
             link.close()  # the bridge side goes away
@@ -234,13 +238,13 @@ def _free_port() -> int:
         return port
 
 
-def test_without_a_server_samples_are_dropped_and_a_command_queued_meanwhile_expires_unapplied(
+def test_without_a_server_samples_are_dropped_and_a_command_past_its_deadline_is_never_applied(
     served: Served, device: SimulatedDevice
 ) -> None:
     spec = "virtual:" + device.channel_of("right").removesuffix("-right")
+    deadline_s = served.app.state.settings.command_deadline_s
     with httpx.Client(base_url=f"http://{served.base_url}", timeout=10.0) as http, RealtimeRunner(device):
         therapist, token, session_id = _prepare(served, http)  # START waits in the outbox
-        queued_at = time.monotonic()
         bridge = Bridge.open(spec)
         bridge.start()
         try:
@@ -248,14 +252,18 @@ def test_without_a_server_samples_are_dropped_and_a_command_queued_meanwhile_exp
             with nowhere:
                 assert _until(lambda: nowhere.stats.samples_dropped > 500, 5.0)
                 assert not nowhere.stats.connected
-            time.sleep(max(0.0, 2.5 - (time.monotonic() - queued_at)))
+                # The server settles the undelivered START itself once its deadline passes.
+                assert _until(
+                    lambda: [c.state for c in _commands(served)] == [CommandState.EXPIRED],
+                    deadline_s + EVENTUALLY_S,
+                )
+            session = http.get(f"{API}/sessions/{session_id}", headers=therapist).json()
+            assert (session["state"], session["pending_action"]) == ("CREATED", None)
             with ServerLink(bridge, f"ws://{served.base_url}{API}/devices/link", token) as link:
-                assert _until(lambda: link.stats.commands_expired == 1, 5.0)
-                assert _until(lambda: all(c.state is CommandState.ACKED for c in _commands(served)), 3.0)
-                assert link.stats.commands_applied == 0
-                assert device.orthosis.applied_settings().assistance_left == pytest.approx(
-                    1.0
-                )  # not START's 0.5
+                assert _until(lambda: link.stats.connected, EVENTUALLY_S)
+                time.sleep(1.0)  # what would go out goes out at once after the device-state report
+                assert (link.stats.commands_applied, link.stats.commands_expired) == (0, 0)
+                assert device.orthosis.applied_settings().assistance_left == pytest.approx(1.0)  # not 0.5
                 assert _applied(http, therapist, session_id) is None
         finally:
             bridge.stop()

@@ -23,6 +23,7 @@ from tests.server.server_helpers import (
     make_user,
     new_session,
     register_device,
+    start_running,
     token_headers,
 )
 
@@ -115,7 +116,7 @@ def session_id(client: TestClient, therapist_headers: Headers, patient_id: int, 
 
 
 @pytest.fixture
-def running_session_id(client: TestClient, therapist_headers: Headers, session_id: int) -> int:
-    response = client.post(f"{API}/sessions/{session_id}/start", headers=therapist_headers)
-    assert response.status_code == 200, response.text
+def running_session_id(app: FastAPI, client: TestClient, therapist_headers: Headers, session_id: int) -> int:
+    """A RUNNING session: started, and the device has answered that it walks."""
+    start_running(client, therapist_headers, app, session_id)
     return session_id

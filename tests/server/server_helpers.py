@@ -4,14 +4,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
+from typing import Any
 
 import httpx
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
+from cowalk.link_protocol import Ack, AppliedValues, CommandOutcome
 from server.core.security import hash_password, new_token, token_sha256
-from server.db.models import LoginToken, Role, User
+from server.db.models import CommandKind, CommandState, DeviceCommand, LoginToken, Role, User
+from server.services import command_outcomes
 
 API = "/api/v1"
 PASSWORD = "correct horse battery"
@@ -108,3 +111,48 @@ def token_headers(app: FastAPI, clock: FakeClock, username: str) -> Headers:
         )
         session.commit()
     return {"Authorization": f"Bearer {token}"}
+
+
+def pending_commands(app: FastAPI, session_id: int | None = None) -> list[DeviceCommand]:
+    """The PENDING outbox rows (of one session, or all), in the order the link delivers them."""
+    with app.state.session_factory() as db:
+        query = select(DeviceCommand).where(DeviceCommand.state == CommandState.PENDING)
+        if session_id is not None:
+            query = query.where(DeviceCommand.session_id == session_id)
+        rows = db.scalars(query.order_by(DeviceCommand.priority, DeviceCommand.id)).all()
+        db.expunge_all()
+        return list(rows)
+
+
+def device_answers(
+    app: FastAPI,
+    session_id: int,
+    outcome: CommandOutcome = CommandOutcome.APPLIED,
+    error: str | None = None,
+) -> list[dict[str, Any]]:
+    """The device's answers to the session's pending commands, as its link hands them to the server.
+
+    An applied command reads back exactly what it asked (a device that reached every value); the answers
+    go through ``command_outcomes.settle_ack``, the function the link calls for each ``ack``.
+
+    Returns:
+        The hub events the answers produced.
+    """
+    events: list[dict[str, Any]] = []
+    for command in pending_commands(app, session_id):
+        settings = (command.payload or {}).get("settings")
+        applied = None
+        if outcome is CommandOutcome.APPLIED and settings is not None:
+            applied = AppliedValues(**settings, walking=command.kind is not CommandKind.PAUSE)
+        ack = Ack(id=command.id, outcome=outcome, applied=applied, error=error)
+        with app.state.session_factory() as db:
+            events += command_outcomes.settle_ack(db, app.state.clock, command.device_id, ack)
+    return events
+
+
+def start_running(client: TestClient, headers: Headers, app: FastAPI, session_id: int) -> None:
+    """START, and the device's answer that it walks: the session is RUNNING."""
+    response = client.post(f"{API}/sessions/{session_id}/start", headers=headers)
+    assert response.status_code == 200, response.text
+    device_answers(app, session_id)
+    assert client.get(f"{API}/sessions/{session_id}", headers=headers).json()["state"] == "RUNNING"

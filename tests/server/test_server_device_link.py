@@ -197,26 +197,74 @@ def _commands(app: FastAPI) -> list[DeviceCommand]:
         return list(db.scalars(select(DeviceCommand).order_by(DeviceCommand.id)))
 
 
-def test_stop_is_pushed_before_older_commands_and_its_ack_is_recorded(
+def _report(ws: WebSocketTestSession, activity: str = "walking", **fields: Any) -> None:
+    """The bridge's device-state report (its first message after the welcome)."""
+    ws.send_json({"type": "device_state", "activity": activity, **fields})
+
+
+def _messages_until_pong(ws: WebSocketTestSession) -> list[dict[str, Any]]:
+    """Every message the server sends before it answers a ping sent now."""
+    ws.send_json({"type": "ping", "t": 7.0})
+    seen = []
+    while True:
+        message: dict[str, Any] = ws.receive_json()
+        if message["type"] == "pong" and message.get("t") == 7.0:
+            return seen
+        seen.append(message)
+
+
+def _applied(settings: dict[str, float], walking: bool = True) -> dict[str, Any]:
+    return {**settings, "walking": walking}
+
+
+def test_nothing_is_sent_to_the_device_before_its_state_report_is_reconciled(
+    client: TestClient, device: DeviceHandle, app: FastAPI, therapist_headers: Headers, session_id: int
+) -> None:
+    assert client.post(f"{API}/sessions/{session_id}/start", headers=therapist_headers).status_code == 200
+    with _link(client, device) as ws:
+        _hello(ws)
+        assert [m["type"] for m in _messages_until_pong(ws) if m["type"] == "command"] == []
+        _report(ws, "standing")
+        command = _receive(ws, "command")
+    assert command["kind"] == "start"
+    assert command["session_id"] == session_id
+    assert 0 < command["ttl_s"] <= app.state.settings.command_deadline_s
+
+
+def test_a_stop_supersedes_the_start_and_settings_queued_behind_a_cut_link(
+    client: TestClient, device: DeviceHandle, app: FastAPI, therapist_headers: Headers, session_id: int
+) -> None:
+    # The link is down: START, then STOP. Only the STOP may ever reach the device.
+    client.post(f"{API}/sessions/{session_id}/start", headers=therapist_headers)
+    assert client.post(f"{API}/sessions/{session_id}/stop", headers=therapist_headers).status_code == 200
+    with _link(client, device) as ws:
+        _hello(ws)
+        _report(ws, "standing")
+        stop = _receive(ws, "command")
+        assert (stop["kind"], stop["ttl_s"]) == ("stop", None)
+        ws.send_json({"type": "ack", "id": stop["id"], "outcome": "applied"})
+        assert [m for m in _messages_until_pong(ws) if m["type"] == "command"] == []
+    states = {c.kind: c.state for c in _commands(app)}
+    assert states == {CommandKind.START: CommandState.CANCELLED, CommandKind.STOP: CommandState.APPLIED}
+
+
+def test_a_command_the_device_reports_carried_out_is_settled_from_the_report_and_not_sent_again(
     client: TestClient,
     device: DeviceHandle,
     app: FastAPI,
     therapist_headers: Headers,
     running_session_id: int,
 ) -> None:
-    assert set_settings(client, therapist_headers, running_session_id, 55, 50, 2.0).status_code == 202
-    stopped = client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers)
-    assert stopped.status_code == 200
+    client.post(f"{API}/sessions/{running_session_id}/pause", headers=therapist_headers)
+    (pause,) = [c for c in _commands(app) if c.kind is CommandKind.PAUSE]
     with _link(client, device) as ws:
         _hello(ws)
-        kinds = []
-        for _ in range(3):
-            command = _receive(ws, "command")
-            kinds.append(command["kind"])
-            ws.send_json({"type": "ack", "id": command["id"], "ok": True})
-        _round_trip(ws)
-    assert kinds == ["stop", "start", "settings"]
-    assert all(command.state is CommandState.ACKED for command in _commands(app))
+        # The pause was applied, but its ack was lost with the previous link.
+        _report(ws, "standing", session_id=running_session_id, applied_command_ids=[pause.id])
+        assert [m for m in _messages_until_pong(ws) if m["type"] == "command"] == []
+    session = client.get(f"{API}/sessions/{running_session_id}", headers=therapist_headers).json()
+    assert (session["state"], session["pending_action"]) == ("PAUSED", None)
+    assert {c.kind: c.state for c in _commands(app)}[CommandKind.PAUSE] is CommandState.APPLIED
 
 
 def test_a_settings_ack_with_the_read_back_marks_the_change_applied(
@@ -231,20 +279,24 @@ def test_a_settings_ack_with_the_read_back_marks_the_change_applied(
     assert set_settings(client, therapist_headers, running_session_id, 60, 50, 2.0).status_code == 202
     with _link(client, device) as ws:
         _hello(ws)
-        for _ in range(2):
-            command = _receive(ws, "command")
-            payload = command["payload"]
-            applied = {key: payload[key] for key in ("assistance_left", "assistance_right", "gait_period_s")}
-            ws.send_json({"type": "ack", "id": command["id"], "ok": True, "applied": applied})
+        _report(ws, session_id=running_session_id)
+        command = _receive(ws, "command")
+        assert command["kind"] == "settings"
+        ws.send_json(
+            {
+                "type": "ack",
+                "id": command["id"],
+                "outcome": "applied",
+                "applied": _applied(command["settings"]),
+            }
+        )
         _round_trip(ws)
     session = client.get(f"{API}/sessions/{running_session_id}", headers=therapist_headers).json()
     assert session["applied"]["assistance_left_pct"] == pytest.approx(60.0)
-    assert [event["kind"] for event in collector.of_type("settings_applied")] == ["start", "settings"]
-    settings_kinds = {c.kind for c in _commands(app) if c.state is CommandState.ACKED}
-    assert settings_kinds == {CommandKind.START, CommandKind.SETTINGS}
+    assert [event["change_id"] for event in collector.of_type("settings_applied")] == [command["change_id"]]
 
 
-def test_a_refused_command_is_acknowledged_and_published_without_marking_it_applied(
+def test_a_refused_command_is_published_in_words_and_changes_nothing(
     client: TestClient,
     device: DeviceHandle,
     app: FastAPI,
@@ -253,14 +305,64 @@ def test_a_refused_command_is_acknowledged_and_published_without_marking_it_appl
 ) -> None:
     collector = Collector()
     app.state.hub.subscribe(collector, device.id)
+    client.post(f"{API}/sessions/{running_session_id}/pause", headers=therapist_headers)
     with _link(client, device) as ws:
         _hello(ws)
+        _report(ws, session_id=running_session_id)
         command = _receive(ws, "command")
-        ws.send_json({"type": "ack", "id": command["id"], "ok": False, "error": "SDO abort 0x06090030"})
+        ws.send_json(
+            {"type": "ack", "id": command["id"], "outcome": "failed", "error": "SDO abort 0x06090030"}
+        )
         _round_trip(ws)
     session = client.get(f"{API}/sessions/{running_session_id}", headers=therapist_headers).json()
-    assert session["applied"] is None
-    assert collector.of_type("command_failed")[0]["error"] == "SDO abort 0x06090030"
+    assert (session["state"], session["pending_action"]) == ("RUNNING", None)
+    (failed,) = collector.of_type("command_failed")
+    assert failed["text"] == "The device did not pause: SDO abort 0x06090030"
+
+
+def test_stop_goes_out_on_the_link_at_once_and_again_from_the_outbox(
+    client: TestClient,
+    device: DeviceHandle,
+    app: FastAPI,
+    therapist_headers: Headers,
+    running_session_id: int,
+) -> None:
+    with _link(client, device) as ws:
+        _hello(ws)
+        _report(ws, session_id=running_session_id)
+        _round_trip(ws)
+        assert (
+            client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers).status_code
+            == 200
+        )
+        first, second = _receive(ws, "command"), _receive(ws, "command")
+        for command in (first, second):
+            ws.send_json({"type": "ack", "id": command["id"], "outcome": "applied"})
+        _round_trip(ws)
+    assert (first["kind"], second["kind"]) == ("stop", "stop")
+    (row,) = [c for c in _commands(app) if c.kind is CommandKind.STOP]
+    assert first["id"] >= 1 << 40  # sent before it was written: not a row id
+    assert second["id"] == row.id
+    assert row.state is CommandState.APPLIED
+
+
+def test_a_replaced_link_publishes_nothing_more_and_is_closed(
+    client: TestClient, device: DeviceHandle, app: FastAPI
+) -> None:
+    collector = Collector()
+    app.state.hub.subscribe(collector, device.id)
+    rows = np.arange(6, dtype=np.float64).reshape(2, 3)
+    with _link(client, device) as old, _link(client, device) as new:
+        _hello(old)
+        _hello(new)
+        old.send_bytes(encode_batch(TelemetryBatch(0, rows)))
+        with pytest.raises(WebSocketDisconnect) as closed:
+            while True:
+                old.receive_json()
+        new.send_bytes(encode_batch(TelemetryBatch(0, rows + 100)))
+        _round_trip(new)
+    assert closed.value.code == 4000
+    assert [block.rows[0, 0] for block in collector.blocks] == [100.0]
 
 
 def test_a_device_alarm_is_stored_against_the_active_session(

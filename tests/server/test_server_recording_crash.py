@@ -22,7 +22,7 @@ from server.main import create_app
 from server.recording.channels import BLOCK_SAMPLES
 from server.recording.recorder import CHUNK_DATA_S, IDLE_FLUSH_S, SessionInfo, SessionRecorder
 from server.recording.recovery import has_footer, recover_recording
-from tests.server.server_helpers import FakeClock, TestClient
+from tests.server.server_helpers import FakeClock, TestClient, device_answers
 from tests.server.test_server_recording_support import (
     REPO,
     assert_samples_match,
@@ -172,23 +172,30 @@ def test_resuming_a_recovered_session_raises_the_not_recorded_alarm(
     base = f"/api/v1/sessions/{running_session_id}"
     with TestClient(restarted) as client:
         paused = client.post(f"{base}/pause", headers=therapist_headers)
+        device_answers(restarted, running_session_id)
         resumed = client.post(f"{base}/resume", headers=therapist_headers)
+        device_answers(restarted, running_session_id)
+        after = client.get(base, headers=therapist_headers).json()
         listed = client.get(
             "/api/v1/alarms", params={"session_id": running_session_id}, headers=therapist_headers
         )
     restarted.state.engine.dispose()
-    assert (paused.status_code, paused.json()["state"]) == (200, "PAUSED")
-    assert (resumed.status_code, resumed.json()["state"]) == (200, "RUNNING")
+    assert (paused.status_code, paused.json()["pending_action"]) == (200, "pause")
+    assert (resumed.status_code, resumed.json()["pending_action"]) == (200, "resume")
+    assert after["state"] == "RUNNING"
     texts = [alarm["text"] for alarm in listed.json()["data"]]
     assert any("not being recorded" in text and "server restart" in text for text in texts), texts
 
 
 def test_resuming_a_session_that_is_still_recorded_raises_no_alarm(
-    client: TestClient, running_session_id: int, therapist_headers: dict[str, str]
+    app: FastAPI, client: TestClient, running_session_id: int, therapist_headers: dict[str, str]
 ) -> None:
     base = f"/api/v1/sessions/{running_session_id}"
     assert client.post(f"{base}/pause", headers=therapist_headers).status_code == 200
-    assert client.post(f"{base}/resume", headers=therapist_headers).json()["state"] == "RUNNING"
+    device_answers(app, running_session_id)
+    assert client.post(f"{base}/resume", headers=therapist_headers).status_code == 200
+    device_answers(app, running_session_id)
+    assert client.get(base, headers=therapist_headers).json()["state"] == "RUNNING"
     params = {"session_id": running_session_id}
     listed = client.get("/api/v1/alarms", params=params, headers=therapist_headers)
     assert listed.json()["data"] == []

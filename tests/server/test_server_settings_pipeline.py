@@ -5,12 +5,25 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
+from fastapi import FastAPI
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.db.models import AuditEntry, CommandKind, DeviceCommand
+from cowalk.link_protocol import Ack, AppliedValues, CommandOutcome
+from server.db.models import AuditEntry, CommandKind, CommandState, DeviceCommand
+from server.errors import NotFoundError
+from server.services import command_outcomes
 from server.services.setting_changes import MAX_ASSISTANCE_STEP_PCT, MAX_SPEED_STEP_KM_H
-from tests.server.server_helpers import API, DeviceHandle, Headers, TestClient, register_device, set_settings
+from tests.server.server_helpers import (
+    API,
+    DeviceHandle,
+    FakeClock,
+    Headers,
+    TestClient,
+    pending_commands,
+    register_device,
+    set_settings,
+)
 
 # The patient (see helpers.PATIENT): left 20-90 %, right 0-60 %, 1.5-3.0 km/h, stride 1.2 m
 # (device: 1.08-4.8 km/h). The running session starts at 50 % / 50 % / 2.0 km/h.
@@ -80,7 +93,18 @@ def test_steps_larger_than_the_limit_are_refused(
     assert "per request" in error["msg"]
 
 
+def _answer(app: FastAPI, device_id: int, ack: Ack) -> list[dict[str, Any]]:
+    with app.state.session_factory() as db:
+        return command_outcomes.settle_ack(db, app.state.clock, device_id, ack)
+
+
+def _settings_command(app: FastAPI, change_id: int) -> DeviceCommand:
+    (command,) = [c for c in pending_commands(app) if c.setting_change_id == change_id]
+    return command
+
+
 def test_an_accepted_change_is_pending_in_the_outbox_until_the_device_reports_it_back(
+    app: FastAPI,
     client: TestClient,
     therapist_headers: Headers,
     viewer_headers: Headers,
@@ -96,30 +120,29 @@ def test_an_accepted_change_is_pending_in_the_outbox_until_the_device_reports_it
     assert change["requested"]["gait_period_s"] == pytest.approx(1.2 / (2.5 / 3.6), abs=1e-6)
     session = client.get(f"{API}/sessions/{running_session_id}", headers=viewer_headers).json()
     assert session["requested"]["assistance_left_pct"] == 70.0
-    assert session["applied"] is None
+    assert session["applied"]["assistance_left_pct"] == 50.0  # what the device read back at START
     command = db.scalars(select(DeviceCommand).where(DeviceCommand.kind == CommandKind.SETTINGS)).one()
     assert command.payload == {
         "change_id": change["id"],
-        "assistance_left": 0.7,
-        "assistance_right": 0.4,
-        "gait_period_s": pytest.approx(1.728),
+        "settings": {"assistance_left": 0.7, "assistance_right": 0.4, "gait_period_s": pytest.approx(1.728)},
     }
-    report = {
-        "change_id": change["id"],
-        "assistance_left": 0.69,
-        "assistance_right": 0.4,
-        "gait_period_s": 1.73,
-    }
-    url = f"{API}/sessions/{running_session_id}/settings/applied"
-    assert client.post(url, json=report, headers=therapist_headers).status_code == 401  # users cannot
-    applied = client.post(url, json=report, headers=device.headers)
-    assert applied.status_code == 200, applied.text
-    assert applied.json()["state"] == "APPLIED"
+    # Mid-ramp the controller reads back 69 % and the old period: not applied yet, and said so.
+    ramping = AppliedValues(assistance_left=0.69, assistance_right=0.4, gait_period_s=2.16, walking=True)
+    events = _answer(
+        app, device.id, Ack(id=command.id, outcome=CommandOutcome.APPLIED, applied=ramping, settled=False)
+    )
+    assert [e["type"] for e in events] == ["settings_ramping", "command_acked"]
+    mid = client.get(f"{API}/sessions/{running_session_id}/settings/changes", headers=viewer_headers).json()
+    assert mid["data"][-1]["state"] == "PENDING"
+    assert mid["data"][-1]["applied"]["assistance_left_pct"] == 69.0
+    # Settled: the read-back equals the request within the device's resolution (1 per mille, 1 ms).
+    reached = AppliedValues(assistance_left=0.7, assistance_right=0.4, gait_period_s=1.7285, walking=True)
+    events = _answer(app, device.id, Ack(id=command.id, outcome=CommandOutcome.APPLIED, applied=reached))
+    assert [e["type"] for e in events] == ["settings_applied"]
     session = client.get(f"{API}/sessions/{running_session_id}", headers=viewer_headers).json()
     assert session["requested"]["assistance_left_pct"] == 70.0
-    assert session["applied"]["assistance_left_pct"] == 69.0
-    assert session["applied"]["gait_period_s"] == 1.73
-    assert session["applied_at"] is not None
+    assert session["applied"]["assistance_left_pct"] == 70.0
+    assert session["applied"]["gait_period_s"] == 1.7285
     entry = db.scalars(select(AuditEntry).where(AuditEntry.action == "session.settings")).one()
     assert entry.old == {
         "assistance_left_pct": 50.0,
@@ -134,18 +157,43 @@ def test_an_accepted_change_is_pending_in_the_outbox_until_the_device_reports_it
     assert entry.actor == "therapist"
 
 
+def test_a_change_the_device_stops_short_of_fails_with_what_it_reached(
+    app: FastAPI,
+    client: TestClient,
+    therapist_headers: Headers,
+    device: DeviceHandle,
+    running_session_id: int,
+) -> None:
+    change = set_settings(client, therapist_headers, running_session_id, 70, 50, 2.0).json()
+    command = _settings_command(app, change["id"])
+    short = AppliedValues(assistance_left=0.65, assistance_right=0.5, gait_period_s=2.16, walking=True)
+    ack = Ack(
+        id=command.id,
+        outcome=CommandOutcome.APPLIED,
+        applied=short,
+        settled=False,
+        error="not every value taken after 10 s",
+    )
+    _answer(app, device.id, ack)
+    changes = client.get(
+        f"{API}/sessions/{running_session_id}/settings/changes", headers=therapist_headers
+    ).json()
+    assert changes["data"][-1]["state"] == "FAILED"
+    assert "did not reach" in changes["data"][-1]["error"]
+
+
 def test_a_later_read_back_supersedes_older_pending_changes(
-    client: TestClient, therapist_headers: Headers, device: DeviceHandle, running_session_id: int
+    app: FastAPI,
+    client: TestClient,
+    therapist_headers: Headers,
+    device: DeviceHandle,
+    running_session_id: int,
 ) -> None:
     first = set_settings(client, therapist_headers, running_session_id, 60, 50, 2.0).json()
     second = set_settings(client, therapist_headers, running_session_id, 70, 50, 2.0).json()
-    report = {
-        "change_id": second["id"],
-        "assistance_left": 0.7,
-        "assistance_right": 0.5,
-        "gait_period_s": 2.16,
-    }
-    client.post(f"{API}/sessions/{running_session_id}/settings/applied", json=report, headers=device.headers)
+    reached = AppliedValues(assistance_left=0.7, assistance_right=0.5, gait_period_s=2.16, walking=True)
+    command = _settings_command(app, second["id"])
+    _answer(app, device.id, Ack(id=command.id, outcome=CommandOutcome.APPLIED, applied=reached))
     changes = client.get(
         f"{API}/sessions/{running_session_id}/settings/changes", headers=therapist_headers
     ).json()
@@ -154,19 +202,39 @@ def test_a_later_read_back_supersedes_older_pending_changes(
     assert states[second["id"]] == "APPLIED"
 
 
-def test_another_device_cannot_report_for_this_session(
-    client: TestClient, admin_headers: Headers, therapist_headers: Headers, running_session_id: int
+def test_another_device_cannot_answer_for_this_session(
+    app: FastAPI,
+    client: TestClient,
+    admin_headers: Headers,
+    therapist_headers: Headers,
+    running_session_id: int,
 ) -> None:
     intruder = register_device(client, admin_headers, serial="CW2-0666")
     change = set_settings(client, therapist_headers, running_session_id, 60, 50, 2.0).json()
-    report = {
-        "change_id": change["id"],
-        "assistance_left": 0.6,
-        "assistance_right": 0.5,
-        "gait_period_s": 2.16,
-    }
-    url = f"{API}/sessions/{running_session_id}/settings/applied"
-    assert client.post(url, json=report, headers=intruder.headers).status_code == 404
+    command = _settings_command(app, change["id"])
+    with pytest.raises(NotFoundError):
+        _answer(app, intruder.id, Ack(id=command.id, outcome=CommandOutcome.APPLIED))
+    assert _settings_command(app, change["id"]).state is CommandState.PENDING
+
+
+def test_the_step_limit_is_measured_from_what_the_device_applies_not_from_an_expired_request(
+    app: FastAPI, client: TestClient, therapist_headers: Headers, running_session_id: int, clock: FakeClock
+) -> None:
+    # The device applies 50 % on the left (START's read-back). A request for 70 % never reaches it.
+    assert set_settings(client, therapist_headers, running_session_id, 70, 50, 2.0).status_code == 202
+    clock.advance(app.state.settings.command_deadline_s + 0.1)
+    with app.state.session_factory() as db:
+        events = command_outcomes.expire_due(db, clock)
+    assert [e["type"] for _, e in events] == ["command_failed", "settings_failed"]
+    session = client.get(f"{API}/sessions/{running_session_id}", headers=therapist_headers).json()
+    assert session["requested"]["assistance_left_pct"] == 50.0  # back to what the device runs
+    # From the applied 50 %: 75 % is a 25-point step (refused), 30 % a 20-point one (accepted); from the
+    # expired request's 70 % both would have been judged wrongly.
+    assert (
+        _error(set_settings(client, therapist_headers, running_session_id, 75, 50, 2.0))["type"]
+        == "step_limit"
+    )
+    assert set_settings(client, therapist_headers, running_session_id, 30, 50, 2.0).status_code == 202
 
 
 def test_only_the_controller_changes_settings_and_only_while_active(
@@ -186,7 +254,7 @@ def test_only_the_controller_changes_settings_and_only_while_active(
     client.post(f"{API}/sessions/{running_session_id}/stop", headers=viewer_headers)
     stopped = set_settings(client, therapist2_headers, running_session_id, 60, 50, 2.0)
     assert stopped.status_code == 409
-    assert "only while RUNNING or PAUSED" in stopped.json()["detail"]
+    assert "only while it runs, is paused or halted" in stopped.json()["detail"]
 
 
 def test_initial_settings_outside_the_prescription_are_refused(

@@ -1,4 +1,4 @@
-"""Devices: admins register and revoke bridges; bridges fetch commands and report alarms."""
+"""Devices: admins register and revoke bridges; bridges report alarms (commands go over the link only)."""
 
 from __future__ import annotations
 
@@ -12,15 +12,13 @@ from server.errors import NotFoundError
 from server.schemas.alarms import AlarmPublic, DeviceAlarmCreate
 from server.schemas.common import MAX_ID
 from server.schemas.devices import (
-    DeviceCommandPublic,
-    DeviceCommandsPublic,
     DeviceCreate,
     DeviceCreatedPublic,
     DeviceLinkPublic,
     DevicePublic,
     DevicesPublic,
 )
-from server.services import alarms, commands, devices
+from server.services import alarms, devices
 
 router = APIRouter(prefix="/devices", tags=["devices"])
 
@@ -29,25 +27,6 @@ CommandId = Annotated[int, Path(ge=1, le=MAX_ID)]
 
 
 # Device-authenticated routes first, so their fixed paths win over /devices/{device_id}.
-@router.get("/commands", tags=["device link"])
-def pending_commands(
-    db: SessionDep, device: DeviceAuth, limit: Annotated[int, Query(ge=1, le=500)] = 100
-) -> DeviceCommandsPublic:
-    """The calling device's unacknowledged commands, STOP first, then oldest first (device token)."""
-    rows = commands.pending_commands(db, device, limit)
-    return DeviceCommandsPublic(
-        data=[DeviceCommandPublic.model_validate(row) for row in rows], count=len(rows)
-    )
-
-
-@router.post("/commands/{command_id}/ack", tags=["device link"])
-def ack_command(
-    command_id: CommandId, db: SessionDep, clock: ClockDep, device: DeviceAuth
-) -> DeviceCommandPublic:
-    """Marks one of the calling device's commands as received (device token; idempotent)."""
-    return DeviceCommandPublic.model_validate(commands.ack_command(db, clock, device, command_id))
-
-
 @router.post("/alarms", status_code=201, tags=["device link"])
 def report_alarm(body: DeviceAlarmCreate, db: SessionDep, clock: ClockDep, device: DeviceAuth) -> AlarmPublic:
     """Reports an alarm (e.g. an EMCY) from the calling device (device token)."""

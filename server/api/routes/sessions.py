@@ -6,12 +6,23 @@ import logging
 from typing import Annotated
 
 from fastapi import APIRouter, Path, Query, Request
+from sqlalchemy.exc import SQLAlchemyError
+from sqlalchemy.orm import Session, sessionmaker
+from starlette.concurrency import run_in_threadpool
 
-from server.api.deps import ClockDep, CommandSinkDep, CurrentUser, DeviceAuth, SessionDep, TherapistUser
+from server.api.deps import (
+    ClockDep,
+    CommandSinkDep,
+    CommandSinkFactory,
+    CurrentUser,
+    SessionDep,
+    TherapistUser,
+)
 from server.api.presenters import change_public, session_public
-from server.db.models import AlarmSeverity, SessionState, TherapySession
+from server.core.clock import Clock
+from server.db.models import AlarmSeverity, SessionState, TherapySession, User
 from server.db.repositories import SettingChangeRepository, TherapySessionRepository
-from server.errors import ServerError
+from server.errors import NotRecordedError, ServerError
 from server.recording.service import session_info
 from server.schemas.common import MAX_ID
 from server.schemas.sessions import (
@@ -20,10 +31,10 @@ from server.schemas.sessions import (
     SessionsPublic,
     SettingChangePublic,
     SettingChangesPublic,
-    SettingsAppliedReport,
     SettingsUpdate,
 )
 from server.services import alarms, sessions, setting_changes
+from server.services.command_outcomes import session_event
 from server.services.patients import get_patient
 from server.services.sessions import SessionAction
 from server.services.setting_changes import SettingTargets
@@ -94,16 +105,11 @@ def read_session(session_id: SessionId, db: SessionDep, _user: CurrentUser) -> S
     return session_public(db, sessions.get_session(db, session_id))
 
 
-def _transition(
-    db: SessionDep,
-    clock: ClockDep,
-    sink: CommandSinkDep,
-    user: TherapistUser,
-    session_id: int,
-    action: SessionAction,
-) -> SessionPublic:
-    session = sessions.transition(db, clock, sink, user, sessions.get_session(db, session_id), action)
-    return session_public(db, session)
+def _announce(request: Request, session: TherapySession, cause: str, user: User) -> None:
+    """Tells the session's device link a command waits, and every watching screen what happened."""
+    request.app.state.device_links.wake(session.device_id)
+    event = session_event(session, cause=cause) | {"by": user.username}
+    request.app.state.hub.publish_event(session.device_id, event)
 
 
 @router.post("/{session_id}/start")
@@ -115,16 +121,22 @@ def start_session(
     sink: CommandSinkDep,
     user: TherapistUser,
 ) -> SessionPublic:
-    """CREATED → RUNNING; the caller becomes the controlling therapist and the recording starts."""
+    """Asks the device to start: the caller controls the session; RUNNING once the device reports it walks.
+
+    The recording starts now (samples before the first step are part of the session).
+    """
     session = sessions.transition(
         db, clock, sink, user, sessions.get_session(db, session_id), SessionAction.START
     )
-    try:
-        request.app.state.recordings.start(session_info(db, session))
-    except (ServerError, OSError) as exc:
-        # The therapy goes on (the device is supervised without us); the missing recording is an alarm.
-        logger.error("session %s: the recording did not start: %s", session.id, exc)
-        _raise_not_recorded(db, clock, session.device_id, session.id, str(exc))
+    _announce(request, session, "start_requested", user)
+    recordings = request.app.state.recordings
+    if not recordings.is_recording(session.id):
+        try:
+            recordings.start(session_info(db, session))
+        except (ServerError, OSError) as exc:
+            # The therapy goes on (the device is supervised without us); the missing recording is an alarm.
+            logger.error("session %s: the recording did not start: %s", session.id, exc)
+            _raise_not_recorded(db, clock, session.device_id, session.id, str(exc))
     return session_public(db, session)
 
 
@@ -143,10 +155,19 @@ def _raise_not_recorded(db: SessionDep, clock: ClockDep, device_id: int, session
 
 @router.post("/{session_id}/pause")
 def pause_session(
-    session_id: SessionId, db: SessionDep, clock: ClockDep, sink: CommandSinkDep, user: TherapistUser
+    request: Request,
+    session_id: SessionId,
+    db: SessionDep,
+    clock: ClockDep,
+    sink: CommandSinkDep,
+    user: TherapistUser,
 ) -> SessionPublic:
-    """RUNNING/RECOVERED → PAUSED (controller only)."""
-    return _transition(db, clock, sink, user, session_id, SessionAction.PAUSE)
+    """Asks the device to pause (controller only): PAUSED once the device reports it."""
+    session = sessions.transition(
+        db, clock, sink, user, sessions.get_session(db, session_id), SessionAction.PAUSE
+    )
+    _announce(request, session, "pause_requested", user)
+    return session_public(db, session)
 
 
 @router.post("/{session_id}/resume")
@@ -158,53 +179,101 @@ def resume_session(
     sink: CommandSinkDep,
     user: TherapistUser,
 ) -> SessionPublic:
-    """PAUSED → RUNNING (controller only).
+    """Asks the device to walk again after a pause or a halt (controller only): RUNNING once it walks.
 
     A session whose recording is closed (recovered after a server restart: one file per session) or never
     started may go on, but unrecorded, and that is raised as an alarm.
     """
-    resumed = _transition(db, clock, sink, user, session_id, SessionAction.RESUME)
+    session = sessions.transition(
+        db, clock, sink, user, sessions.get_session(db, session_id), SessionAction.RESUME
+    )
+    _announce(request, session, "resume_requested", user)
     if not request.app.state.recordings.is_recording(session_id):
         why = (
             "its recording was closed (by a server restart) or never started. "
             "Stop it and start a new session to record the rest."
         )
-        _raise_not_recorded(db, clock, resumed.device_id, session_id, why)
-    return resumed
-
-
-@router.post("/{session_id}/stop")
-def stop_session(
-    request: Request,
-    session_id: SessionId,
-    db: SessionDep,
-    clock: ClockDep,
-    sink: CommandSinkDep,
-    user: CurrentUser,
-) -> SessionPublic:
-    """STOP: any logged-in role, from any state; stopping a stopped session returns it unchanged.
-
-    The recording is finished after the state change is committed (idempotent as well).
-    """
-    session = sessions.stop(db, clock, sink, user, sessions.get_session(db, session_id))
-    try:
-        request.app.state.recordings.stop(session.id)
-    except (ServerError, OSError):
-        logger.exception("session %s: finishing the recording failed", session.id)
+        _raise_not_recorded(db, clock, session.device_id, session_id, why)
     return session_public(db, session)
+
+
+def _stop_target(factory: sessionmaker[Session], session_id: int) -> tuple[int, bool]:
+    """The session's device, and whether a STOP may go to it before it is written (it holds the device)."""
+    with factory() as db:
+        session = sessions.get_session(db, session_id)
+        return session.device_id, session.active_device_id is not None
+
+
+def _stop_and_record(
+    factory: sessionmaker[Session],
+    clock: Clock,
+    sink_factory: CommandSinkFactory,
+    user_id: int,
+    session_id: int,
+) -> tuple[SessionPublic, int]:
+    with factory() as db:
+        user = db.get(User, user_id)
+        assert user is not None
+        session = sessions.stop(
+            db, clock, sink_factory(db, clock), user, sessions.get_session(db, session_id)
+        )
+        return session_public(db, session), session.device_id
+
+
+@router.post(
+    "/{session_id}/stop",
+    responses={503: {"description": "STOP was sent to the device, but the server could not record it."}},
+)
+async def stop_session(request: Request, session_id: SessionId, user: CurrentUser) -> SessionPublic:
+    """STOP: any logged-in role, from any state, never refused; a stopped session's STOP is sent again.
+
+    The STOP goes to the device first, on its link, before anything is written (a full disk or a busy
+    database cannot hold it up); then it is recorded: the session STOPPED, its pending commands
+    cancelled, a STOP queued in the outbox (delivered again whenever the link comes back). If recording
+    fails the answer is 503, saying whether the STOP reached the link.
+    """
+    state = request.app.state
+    factory = state.session_factory
+    device_id, holds_device = await run_in_threadpool(_stop_target, factory, session_id)
+    sent = holds_device and state.device_links.stop_now(device_id, session_id)
+    try:
+        public, device_id = await run_in_threadpool(
+            _stop_and_record, factory, state.clock, state.command_sink_factory, user.id, session_id
+        )
+    except (SQLAlchemyError, OSError) as exc:
+        logger.critical(
+            "session %s: STOP (sent at once: %s) could not be recorded: %s", session_id, sent, exc
+        )
+        where = "sent to the device" if sent else "not sent: the device is not linked"
+        raise NotRecordedError(
+            f"STOP was {where}, but the server could not record it ({type(exc).__name__}). "
+            "If the orthosis still walks, use its own stop button; STOP here is retried."
+        ) from exc
+    state.device_links.wake(device_id)
+    event = {"type": "session", "session_id": session_id, "state": public.state.value, "cause": "stop"}
+    state.hub.publish_event(device_id, event | {"by": user.username, "pending_action": None})
+    try:
+        await run_in_threadpool(state.recordings.stop, session_id)
+    except (ServerError, OSError):
+        logger.exception("session %s: finishing the recording failed", session_id)
+    return public
 
 
 @router.post("/{session_id}/take-control")
 def take_control(
-    session_id: SessionId, db: SessionDep, clock: ClockDep, user: TherapistUser
+    request: Request, session_id: SessionId, db: SessionDep, clock: ClockDep, user: TherapistUser
 ) -> SessionPublic:
-    """Makes the caller the controlling therapist of an active session (audited)."""
+    """Makes the caller the controlling therapist of an active session (audited; every screen is told)."""
     session = sessions.take_control(db, clock, user, sessions.get_session(db, session_id))
+    request.app.state.hub.publish_event(
+        session.device_id, session_event(session, cause="take_control") | {"by": user.username}
+    )
     return session_public(db, session)
 
 
 @router.put("/{session_id}/settings", status_code=202)
 def change_settings(
+    request: Request,
     session_id: SessionId,
     body: SettingsUpdate,
     db: SessionDep,
@@ -214,12 +283,14 @@ def change_settings(
 ) -> SettingChangePublic:
     """Requests new settings (controller only); checked against hard bounds, prescription, then step size.
 
-    The change stays PENDING until the device reports it applied.
+    Steps are measured from what the device reports it applies. The change stays PENDING until the
+    device's read-back equals it; it ends FAILED or EXPIRED (with the reason) if the device does not.
     """
     session = sessions.get_session(db, session_id)
     patient = get_patient(db, session.patient_id)
     requested = SettingTargets(body.assistance_left_pct, body.assistance_right_pct, body.gait_speed_km_h)
     change = setting_changes.request_settings(db, clock, sink, user, session, patient, requested)
+    request.app.state.device_links.wake(session.device_id)
     return change_public(db, change, patient.stride_length_m)
 
 
@@ -230,13 +301,3 @@ def list_setting_changes(session_id: SessionId, db: SessionDep, _user: CurrentUs
     stride_m = get_patient(db, session.patient_id).stride_length_m
     rows = SettingChangeRepository(db).for_session(session.id)
     return SettingChangesPublic(data=[change_public(db, row, stride_m) for row in rows], count=len(rows))
-
-
-@router.post("/{session_id}/settings/applied", tags=["device link"])
-def report_settings_applied(
-    session_id: SessionId, body: SettingsAppliedReport, db: SessionDep, clock: ClockDep, device: DeviceAuth
-) -> SettingChangePublic:
-    """The device's read-back of a change (device token): marks it APPLIED with the applied values."""
-    session = sessions.get_session(db, session_id)
-    change = setting_changes.report_applied(db, clock, device, session, body)
-    return change_public(db, change)

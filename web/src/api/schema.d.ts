@@ -190,46 +190,6 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
-    "/api/v1/devices/commands": {
-        parameters: {
-            query?: never;
-            header?: never;
-            path?: never;
-            cookie?: never;
-        };
-        /**
-         * Pending Commands
-         * @description The calling device's unacknowledged commands, STOP first, then oldest first (device token).
-         */
-        get: operations["pending_commands_api_v1_devices_commands_get"];
-        put?: never;
-        post?: never;
-        delete?: never;
-        options?: never;
-        head?: never;
-        patch?: never;
-        trace?: never;
-    };
-    "/api/v1/devices/commands/{command_id}/ack": {
-        parameters: {
-            query?: never;
-            header?: never;
-            path?: never;
-            cookie?: never;
-        };
-        get?: never;
-        put?: never;
-        /**
-         * Ack Command
-         * @description Marks one of the calling device's commands as received (device token; idempotent).
-         */
-        post: operations["ack_command_api_v1_devices_commands__command_id__ack_post"];
-        delete?: never;
-        options?: never;
-        head?: never;
-        patch?: never;
-        trace?: never;
-    };
     "/api/v1/devices/{device_id}": {
         parameters: {
             query?: never;
@@ -414,7 +374,7 @@ export interface paths {
         put?: never;
         /**
          * Pause Session
-         * @description RUNNING/RECOVERED → PAUSED (controller only).
+         * @description Asks the device to pause (controller only): PAUSED once the device reports it.
          */
         post: operations["pause_session_api_v1_sessions__session_id__pause_post"];
         delete?: never;
@@ -455,7 +415,7 @@ export interface paths {
         put?: never;
         /**
          * Resume Session
-         * @description PAUSED → RUNNING (controller only).
+         * @description Asks the device to walk again after a pause or a halt (controller only): RUNNING once it walks.
          *
          *     A session whose recording is closed (recovered after a server restart: one file per session) or never
          *     started may go on, but unrecorded, and that is raised as an alarm.
@@ -479,30 +439,11 @@ export interface paths {
          * Change Settings
          * @description Requests new settings (controller only); checked against hard bounds, prescription, then step size.
          *
-         *     The change stays PENDING until the device reports it applied.
+         *     Steps are measured from what the device reports it applies. The change stays PENDING until the
+         *     device's read-back equals it; it ends FAILED or EXPIRED (with the reason) if the device does not.
          */
         put: operations["change_settings_api_v1_sessions__session_id__settings_put"];
         post?: never;
-        delete?: never;
-        options?: never;
-        head?: never;
-        patch?: never;
-        trace?: never;
-    };
-    "/api/v1/sessions/{session_id}/settings/applied": {
-        parameters: {
-            query?: never;
-            header?: never;
-            path?: never;
-            cookie?: never;
-        };
-        get?: never;
-        put?: never;
-        /**
-         * Report Settings Applied
-         * @description The device's read-back of a change (device token): marks it APPLIED with the applied values.
-         */
-        post: operations["report_settings_applied_api_v1_sessions__session_id__settings_applied_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -540,7 +481,9 @@ export interface paths {
         put?: never;
         /**
          * Start Session
-         * @description CREATED → RUNNING; the caller becomes the controlling therapist and the recording starts.
+         * @description Asks the device to start: the caller controls the session; RUNNING once the device reports it walks.
+         *
+         *     The recording starts now (samples before the first step are part of the session).
          */
         post: operations["start_session_api_v1_sessions__session_id__start_post"];
         delete?: never;
@@ -560,9 +503,12 @@ export interface paths {
         put?: never;
         /**
          * Stop Session
-         * @description STOP: any logged-in role, from any state; stopping a stopped session returns it unchanged.
+         * @description STOP: any logged-in role, from any state, never refused; a stopped session's STOP is sent again.
          *
-         *     The recording is finished after the state change is committed (idempotent as well).
+         *     The STOP goes to the device first, on its link, before anything is written (a full disk or a busy
+         *     database cannot hold it up); then it is recorded: the session STOPPED, its pending commands
+         *     cancelled, a STOP queued in the outbox (delivered again whenever the link comes back). If recording
+         *     fails the answer is 503, saying whether the STOP reached the link.
          */
         post: operations["stop_session_api_v1_sessions__session_id__stop_post"];
         delete?: never;
@@ -582,7 +528,7 @@ export interface paths {
         put?: never;
         /**
          * Take Control
-         * @description Makes the caller the controlling therapist of an active session (audited).
+         * @description Makes the caller the controlling therapist of an active session (audited; every screen is told).
          */
         post: operations["take_control_api_v1_sessions__session_id__take_control_post"];
         delete?: never;
@@ -817,18 +763,6 @@ export interface components {
             user_id: number | null;
         };
         /**
-         * CommandKind
-         * @description What an outbox command asks the device to do.
-         * @enum {string}
-         */
-        CommandKind: "start" | "pause" | "resume" | "stop" | "settings";
-        /**
-         * CommandState
-         * @description An outbox command's delivery state.
-         * @enum {string}
-         */
-        CommandState: "PENDING" | "ACKED";
-        /**
          * CostLandscapePublic
          * @description J over a rectangular grid of ratios (paper Fig. 5), rounded for display.
          */
@@ -875,49 +809,6 @@ export interface components {
              * @description Plain-language text; absent: the known text for the code.
              */
             text?: string | null;
-        };
-        /**
-         * DeviceCommandPublic
-         * @description A command waiting in the outbox for the device.
-         */
-        DeviceCommandPublic: {
-            /** Acked At */
-            acked_at: string | null;
-            /**
-             * Created At
-             * Format: date-time
-             */
-            created_at: string;
-            /** Id */
-            id: number;
-            kind: components["schemas"]["CommandKind"];
-            /**
-             * Payload
-             * @description Device units: assistance fractions, gait_period_s.
-             */
-            payload: {
-                [key: string]: unknown;
-            };
-            /**
-             * Priority
-             * @description Lower first; STOP is 0.
-             */
-            priority: number;
-            /** Session Id */
-            session_id: number;
-            /** Setting Change Id */
-            setting_change_id: number | null;
-            state: components["schemas"]["CommandState"];
-        };
-        /**
-         * DeviceCommandsPublic
-         * @description The device's pending commands, most urgent first.
-         */
-        DeviceCommandsPublic: {
-            /** Count */
-            count: number;
-            /** Data */
-            data: components["schemas"]["DeviceCommandPublic"][];
         };
         /**
          * DeviceCreate
@@ -1473,18 +1364,38 @@ export interface components {
              */
             controller_id: number | null;
             /**
+             * Controller Name
+             * @description The controlling therapist's username.
+             */
+            controller_name?: string | null;
+            /**
              * Created At
              * Format: date-time
              */
             created_at: string;
             /** Created By Id */
             created_by_id: number;
+            /**
+             * Device Activity
+             * @description What the device last reported it does: walking, standing, halted or unknown.
+             */
+            device_activity?: string | null;
+            /**
+             * Device Halt Text
+             * @description While HALTED: why the device stopped, and what gets it walking again.
+             */
+            device_halt_text?: string | null;
             /** Device Id */
             device_id: number;
             /** Id */
             id: number;
             /** Patient Id */
             patient_id: number;
+            /**
+             * Pending Action
+             * @description A start, pause or resume accepted and not yet reported done by the device: the state changes when the device says it did it.
+             */
+            pending_action?: string | null;
             requested: components["schemas"]["SettingValues"];
             /** Started At */
             started_at: string | null;
@@ -1497,7 +1408,7 @@ export interface components {
          * @description A therapy session's state; transitions in ``server.services.sessions.TRANSITIONS``.
          * @enum {string}
          */
-        SessionState: "CREATED" | "RUNNING" | "PAUSED" | "STOPPED" | "RECOVERED";
+        SessionState: "CREATED" | "RUNNING" | "PAUSED" | "STOPPED" | "RECOVERED" | "HALTED";
         /**
          * SessionsPublic
          * @description A page of sessions.
@@ -1516,6 +1427,11 @@ export interface components {
             applied: components["schemas"]["SettingValues"] | null;
             /** Applied At */
             applied_at: string | null;
+            /**
+             * Error
+             * @description Why it failed, expired or was superseded, in words (None otherwise).
+             */
+            error?: string | null;
             /** Id */
             id: number;
             old: components["schemas"]["SettingValues"];
@@ -1527,6 +1443,11 @@ export interface components {
             requested_at: string;
             /** Requested By Id */
             requested_by_id: number;
+            /**
+             * Requested By Name
+             * @description Who asked for it (username).
+             */
+            requested_by_name?: string | null;
             /** Session Id */
             session_id: number;
             state: components["schemas"]["SettingChangeState"];
@@ -1536,7 +1457,7 @@ export interface components {
          * @description A setting change's progress: sent, confirmed by the device's read-back, or overtaken.
          * @enum {string}
          */
-        SettingChangeState: "PENDING" | "APPLIED" | "SUPERSEDED";
+        SettingChangeState: "PENDING" | "APPLIED" | "SUPERSEDED" | "FAILED" | "EXPIRED";
         /**
          * SettingChangesPublic
          * @description A session's setting changes, oldest first.
@@ -1563,26 +1484,6 @@ export interface components {
             gait_period_s: number;
             /** Gait Speed Km H */
             gait_speed_km_h: number;
-        };
-        /**
-         * SettingsAppliedReport
-         * @description The device's read-back of a change, in device units (what ``DeviceSettings`` holds).
-         */
-        SettingsAppliedReport: {
-            /** Assistance Left */
-            assistance_left: number;
-            /** Assistance Right */
-            assistance_right: number;
-            /**
-             * Change Id
-             * @description A database id.
-             */
-            change_id: number;
-            /**
-             * Gait Period S
-             * @description Gait period in s.
-             */
-            gait_period_s: number;
         };
         /**
          * SettingsUpdate
@@ -2437,158 +2338,6 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["AlarmPublic"];
-                };
-            };
-            /** @description Malformed request body (not decodable) */
-            400: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Not authenticated */
-            401: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Role not allowed */
-            403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Conflict with the current state */
-            409: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description A field outside its bound */
-            422: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ValidationErrorPublic"];
-                };
-            };
-        };
-    };
-    pending_commands_api_v1_devices_commands_get: {
-        parameters: {
-            query?: {
-                limit?: number;
-            };
-            header?: never;
-            path?: never;
-            cookie?: never;
-        };
-        requestBody?: never;
-        responses: {
-            /** @description Successful Response */
-            200: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["DeviceCommandsPublic"];
-                };
-            };
-            /** @description Malformed request body (not decodable) */
-            400: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Not authenticated */
-            401: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Role not allowed */
-            403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Conflict with the current state */
-            409: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description A field outside its bound */
-            422: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ValidationErrorPublic"];
-                };
-            };
-        };
-    };
-    ack_command_api_v1_devices_commands__command_id__ack_post: {
-        parameters: {
-            query?: never;
-            header?: never;
-            path: {
-                command_id: number;
-            };
-            cookie?: never;
-        };
-        requestBody?: never;
-        responses: {
-            /** @description Successful Response */
-            200: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["DeviceCommandPublic"];
                 };
             };
             /** @description Malformed request body (not decodable) */
@@ -3804,86 +3553,6 @@ export interface operations {
             };
         };
     };
-    report_settings_applied_api_v1_sessions__session_id__settings_applied_post: {
-        parameters: {
-            query?: never;
-            header?: never;
-            path: {
-                session_id: number;
-            };
-            cookie?: never;
-        };
-        requestBody: {
-            content: {
-                "application/json": components["schemas"]["SettingsAppliedReport"];
-            };
-        };
-        responses: {
-            /** @description Successful Response */
-            200: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["SettingChangePublic"];
-                };
-            };
-            /** @description Malformed request body (not decodable) */
-            400: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Not authenticated */
-            401: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Role not allowed */
-            403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description Conflict with the current state */
-            409: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorPublic"];
-                };
-            };
-            /** @description A field outside its bound */
-            422: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ValidationErrorPublic"];
-                };
-            };
-        };
-    };
     list_setting_changes_api_v1_sessions__session_id__settings_changes_get: {
         parameters: {
             query?: never;
@@ -4109,6 +3778,13 @@ export interface operations {
                 content: {
                     "application/json": components["schemas"]["ValidationErrorPublic"];
                 };
+            };
+            /** @description STOP was sent to the device, but the server could not record it. */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
             };
         };
     };

@@ -60,12 +60,23 @@ export interface StatusMessage {
 }
 
 export interface CommandMessage {
-  type: "settings_applied" | "command_acked" | "command_failed";
+  type: "settings_applied" | "settings_ramping" | "settings_failed" | "command_acked" | "command_failed";
   command_id?: number;
   kind?: string;
   session_id?: number;
   error?: string | null;
+  text?: string | null;
   expired?: boolean;
+}
+
+/** A session's state, or what its device does, changed (pushed to every screen watching the device). */
+export interface SessionMessage {
+  type: "session";
+  session_id: number;
+  state: string;
+  cause: string;
+  by?: string | null;
+  text?: string | null;
 }
 
 export interface RecorderTroubleMessage {
@@ -83,6 +94,7 @@ export type LiveMessage =
   | LinkMessage
   | StatusMessage
   | CommandMessage
+  | SessionMessage
   | RecorderTroubleMessage;
 
 const KNOWN = new Set([
@@ -96,6 +108,9 @@ const KNOWN = new Set([
   "settings_applied",
   "command_acked",
   "command_failed",
+  "settings_ramping",
+  "settings_failed",
+  "session",
   "recorder_trouble",
 ]);
 

@@ -12,7 +12,12 @@ const ACTIONS = [
   { action: "resume", label: "Resume", testId: "action-resume", primary: true },
 ] as const;
 
-const ACTIVE = new Set(["RUNNING", "PAUSED", "RECOVERED"]);
+const ACTIVE = new Set(["RUNNING", "PAUSED", "RECOVERED", "HALTED"]);
+const WAITING: Record<string, string> = {
+  start: "Starting: waiting for the device to walk…",
+  pause: "Pausing: waiting for the device to stand…",
+  resume: "Resuming: waiting for the device to walk…",
+};
 
 export function isActive(session: Session): boolean {
   return ACTIVE.has(session.state);
@@ -127,8 +132,12 @@ export class SessionHeader {
   setSession(session: Session, user: User | null): void {
     this.shownState = session.state;
     if (this.messageState !== null && this.messageState !== session.state) this.clearMessage();
-    this.state.textContent = session.state;
-    this.state.className = `pill state-pill state-${session.state.toLowerCase()}`;
+    const pendingAction = session.pending_action ?? null;
+    this.state.textContent = pendingAction === null ? session.state : `${session.state} → ${pendingAction.toUpperCase()}…`;
+    this.state.className = `pill state-pill state-${session.state.toLowerCase()}${pendingAction === null ? "" : " pending"}`;
+    this.state.title = session.device_halt_text ?? "";
+    if (pendingAction !== null) this.say(WAITING[pendingAction] ?? "Waiting for the device…", "info", session.state);
+    else if (session.state === "HALTED") this.say(session.device_halt_text ?? "The device stopped walking by itself.", "error", "HALTED");
     const mine = user !== null && session.controller_id === user.id;
     this.control.textContent = !isActive(session)
       ? session.state === "CREATED"
@@ -138,7 +147,7 @@ export class SessionHeader {
         ? "No therapist in control"
         : mine
           ? "You are in control"
-          : `In control: user #${session.controller_id}`;
+          : `In control: ${session.controller_name ?? `user #${session.controller_id}`}`;
     const buttons: HTMLElement[] = [];
     if (canControl(user)) {
       for (const spec of ACTIONS) {
@@ -171,7 +180,8 @@ export class SessionHeader {
     button.disabled = true;
     try {
       const session = await post<Session>(`/sessions/${this.sessionId}/${action}`);
-      this.say(`${label}: done, the session is ${session.state}.`, "info", session.state);
+      const waiting = session.pending_action ? WAITING[session.pending_action] : undefined;
+      this.say(waiting ?? `${label}: done, the session is ${session.state}.`, "info", session.state);
       this.onChanged(session);
     } catch (error) {
       this.say(`${label} refused: ${(error as Error).message}`, "error", this.shownState);

@@ -205,10 +205,21 @@ export function sessionPage(root: HTMLElement, params: Params): () => void {
         void alarms.reload();
         break;
       case "command_failed":
-        header.say(`The device did not carry out "${message.kind ?? "a command"}": ${message.error ?? "no reason given"}`, "error");
+        if (message.session_id === undefined || message.session_id === sessionId) {
+          header.say(message.text ?? `The device did not ${message.kind ?? "carry out a command"}: ${message.error ?? "no reason given"}`, "error");
+        }
         void refresh();
         break;
+      case "session":
+        if (message.session_id === sessionId) {
+          if (message.cause === "stop" && message.by) header.say(`Stopped by ${message.by}.`, "error", "STOPPED");
+          else if (message.cause === "take_control" && message.by) header.say(`${message.by} took control.`, "info");
+          void refresh();
+        }
+        break;
       case "settings_applied":
+      case "settings_ramping":
+      case "settings_failed":
       case "command_acked":
         void refresh();
         break;

@@ -162,12 +162,10 @@ export class SettingsPanel {
       }
     }
     const pending = latest?.state === "PENDING";
+    const refused = latest !== null && (latest.state === "FAILED" || latest.state === "EXPIRED");
     this.element.dataset["pending"] = pending ? "true" : "false";
-    if (session.state === "CREATED") this.status.textContent = "Sent to the device when the session starts";
-    else if (pending) this.status.textContent = "Pending: waiting for the device to apply…";
-    else if (applied) this.status.textContent = session.applied_at ? `Applied ${new Date(session.applied_at).toLocaleTimeString()}` : "Applied";
-    else this.status.textContent = "Not applied by the device yet";
-    this.status.className = `settings-status ${pending && session.state !== "CREATED" ? "pending" : ""}`;
+    this.status.textContent = settingsStatus(session, latest, applied !== null);
+    this.status.className = `settings-status ${pending && session.state !== "CREATED" ? "pending" : ""}${refused ? " error" : ""}`;
     this.refreshEditable();
   }
 
@@ -249,4 +247,25 @@ export class SettingsPanel {
       this.refreshEditable();
     }
   }
+}
+
+/** The settings panel's status line in words: pending, ramping (with the values), applied, or why not. */
+export function settingsStatus(session: Session, latest: SettingChange | null, hasApplied: boolean): string {
+  if (session.state === "CREATED") return "Sent to the device when the session starts";
+  if (latest !== null && latest.state === "PENDING") {
+    const got = latest.applied;
+    if (got !== null && got !== undefined) {
+      const want = latest.requested;
+      return (
+        `Ramping: left ${got.assistance_left_pct.toFixed(0)} → ${want.assistance_left_pct.toFixed(0)} %, ` +
+        `right ${got.assistance_right_pct.toFixed(0)} → ${want.assistance_right_pct.toFixed(0)} %, ` +
+        `${got.gait_speed_km_h.toFixed(1)} → ${want.gait_speed_km_h.toFixed(1)} km/h`
+      );
+    }
+    return "Pending: waiting for the device to apply…";
+  }
+  if (latest !== null && latest.state === "EXPIRED") return `Not applied: ${latest.error ?? "it did not reach the device in time"}`;
+  if (latest !== null && latest.state === "FAILED") return `Not applied: ${latest.error ?? "the device refused it"}`;
+  if (hasApplied) return session.applied_at ? `Applied ${new Date(session.applied_at).toLocaleTimeString()}` : "Applied";
+  return "Not applied by the device yet";
 }

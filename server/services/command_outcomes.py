@@ -1,0 +1,554 @@
+"""What the device says it did, applied to the commands, the session and its settings (DESIGN §9).
+
+The session's state moves only here, on the device's word: an ``ack`` of a command, a ``device_state``
+report (on every link (re)connect and whenever what the device does changes), or a deadline that passed
+with the command undelivered. A command that expires or fails leaves the session where the device is and
+says so in words. Each function changes the database, commits, and returns the hub events that tell every
+watching screen (the caller publishes them).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable, Sequence
+from datetime import datetime, timedelta
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from cowalk.link_protocol import Ack, AppliedValues, CommandOutcome, DeviceActivity, DeviceState
+from server.core.clock import Clock
+from server.db.models import (
+    AlarmSeverity,
+    CommandKind,
+    CommandState,
+    Device,
+    DeviceCommand,
+    SessionState,
+    SettingChange,
+    SettingChangeState,
+    TherapySession,
+)
+from server.db.repositories import DeviceCommandRepository, SettingChangeRepository, TherapySessionRepository
+from server.errors import NotFoundError
+from server.services import alarms, audit
+from server.services.commands import ANSWER_GRACE_S, OutboxCommandSink, pending_of_device
+
+logger = logging.getLogger(__name__)
+
+Event = dict[str, Any]
+READBACK_TOLERANCE = 1e-3
+"""A read-back equals a request within the device's resolution (1 per mille, 1 ms)."""
+UNREQUESTED_SETTINGS_ALARM_CODE = 0xFF20
+"""Server alarm: the device runs settings, or walks, as nobody on the server asked."""
+STOP_NOT_CONFIRMED_ALARM_CODE = 0xFF21
+"""Server alarm: the device did not confirm a STOP; it is being sent again."""
+MAX_STOP_RETRIES = 20
+"""A STOP the device refuses or does not answer is queued again, at most this many times per session."""
+_FINAL = frozenset({CommandState.APPLIED, CommandState.FAILED, CommandState.SUPERSEDED})
+_STATE_OF_OUTCOME = {
+    CommandOutcome.APPLIED: CommandState.APPLIED,
+    CommandOutcome.FAILED: CommandState.FAILED,
+    CommandOutcome.EXPIRED: CommandState.EXPIRED,
+    CommandOutcome.SUPERSEDED: CommandState.SUPERSEDED,
+}
+_CHANGE_STATE_OF = {
+    CommandState.FAILED: SettingChangeState.FAILED,
+    CommandState.EXPIRED: SettingChangeState.EXPIRED,
+    CommandState.SUPERSEDED: SettingChangeState.SUPERSEDED,
+    CommandState.CANCELLED: SettingChangeState.SUPERSEDED,
+    CommandState.UNANSWERED: SettingChangeState.FAILED,
+}
+_VERB = {
+    CommandKind.START: "start",
+    CommandKind.PAUSE: "pause",
+    CommandKind.RESUME: "resume",
+    CommandKind.STOP: "stop",
+    CommandKind.SETTINGS: "apply the new settings",
+}
+_STATE_AFTER = {
+    CommandKind.START: (frozenset({SessionState.CREATED}), SessionState.RUNNING),
+    CommandKind.PAUSE: (
+        frozenset({SessionState.RUNNING, SessionState.HALTED, SessionState.RECOVERED}),
+        SessionState.PAUSED,
+    ),
+    CommandKind.RESUME: (
+        frozenset({SessionState.PAUSED, SessionState.HALTED, SessionState.RECOVERED}),
+        SessionState.RUNNING,
+    ),
+}
+"""What an applied command makes of the session: from these states, to this one."""
+
+
+def session_event(session: TherapySession, *, cause: str, text: str | None = None) -> Event:
+    """The hub event that a session's state (or what its device does) changed."""
+    return {
+        "type": "session",
+        "session_id": session.id,
+        "state": session.state.value,
+        "pending_action": session.pending_action,
+        "device_activity": session.device_activity,
+        "device_halt_text": session.device_halt_text,
+        "cause": cause,
+        "text": text,
+    }
+
+
+def _matches(change: SettingChange, applied: AppliedValues) -> bool:
+    pairs = (
+        (change.requested_assistance_left, applied.assistance_left),
+        (change.requested_assistance_right, applied.assistance_right),
+        (change.requested_gait_period_s, applied.gait_period_s),
+    )
+    return all(math.isclose(want, got, abs_tol=READBACK_TOLERANCE) for want, got in pairs)
+
+
+def _set_session_applied(session: TherapySession, applied: AppliedValues, now: datetime) -> None:
+    session.applied_assistance_left = applied.assistance_left
+    session.applied_assistance_right = applied.assistance_right
+    session.applied_gait_period_s = applied.gait_period_s
+    session.applied_at = now
+
+
+# -- acks ----------------------------------------------------------------------------------------------
+
+
+def settle_ack(db: Session, clock: Clock, device_id: int, ack: Ack) -> list[Event]:
+    """The device's answer to a command, applied; commits.
+
+    The device's word wins over what the server assumed meanwhile: an answer for a command the server had
+    marked EXPIRED, UNANSWERED or CANCELLED records what the device did.
+
+    Raises:
+        NotFoundError: unknown command, or one of another device.
+    """
+    command = DeviceCommandRepository(db).get(ack.id)
+    if command is None or command.device_id != device_id:
+        raise NotFoundError("command", ack.id)
+    session = db.get(TherapySession, command.session_id)
+    if session is None:
+        raise NotFoundError("session", command.session_id)
+    events = _settle(db, clock, command, session, ack)
+    db.commit()
+    return events
+
+
+def _settle(
+    db: Session, clock: Clock, command: DeviceCommand, session: TherapySession, ack: Ack
+) -> list[Event]:
+    now = clock()
+    new_state = _STATE_OF_OUTCOME[ack.outcome]
+    if command.state in _FINAL and not (command.state is new_state is CommandState.APPLIED):
+        logger.info("command %s is already %s: answer %s ignored", command.id, command.state, ack.outcome)
+        return []
+    first_answer = command.state is not CommandState.APPLIED
+    command.state, command.acked_at = new_state, command.acked_at or now
+    command.error = ack.error
+    events: list[Event] = []
+    if new_state is CommandState.APPLIED:
+        if ack.applied is not None:
+            final = ack.settled or ack.error is not None  # the bridge gave up waiting: its last word
+            events += _settings_read_back(db, clock, command, session, ack.applied, final=final)
+        if first_answer:
+            events += _applied(db, clock, command, session)
+    else:
+        events += _not_applied(db, clock, command, session, ack.error or ack.outcome.value)
+    return events
+
+
+def _settings_read_back(
+    db: Session,
+    clock: Clock,
+    command: DeviceCommand,
+    session: TherapySession,
+    applied: AppliedValues,
+    *,
+    final: bool,
+) -> list[Event]:
+    now = clock()
+    _set_session_applied(session, applied, now)
+    change = None if command.setting_change_id is None else db.get(SettingChange, command.setting_change_id)
+    base: Event = {
+        "session_id": session.id,
+        "command_id": command.id,
+        **applied.model_dump(exclude={"walking"}),
+    }
+    if change is None or change.state not in (SettingChangeState.PENDING, SettingChangeState.FAILED):
+        return [{"type": "settings_read_back", **base}]
+    change.applied_assistance_left = applied.assistance_left
+    change.applied_assistance_right = applied.assistance_right
+    change.applied_gait_period_s = applied.gait_period_s
+    if _matches(change, applied):
+        change.state, change.applied_at, change.error = SettingChangeState.APPLIED, now, None
+        for older in SettingChangeRepository(db).pending_before(session.id, change.id):
+            older.state = SettingChangeState.SUPERSEDED
+            older.error = f"superseded by change {change.id}"
+        audit.record(
+            db,
+            clock,
+            action="session.settings_applied",
+            target=f"setting_change:{change.id}",
+            outcome="applied",
+            device=db.get(Device, session.device_id),
+            session_id=session.id,
+            applied=applied.model_dump(exclude={"walking"}),
+        )
+        return [{"type": "settings_applied", "change_id": change.id, **base}]
+    if not final:
+        return [{"type": "settings_ramping", "change_id": change.id, **base}]
+    change.state = SettingChangeState.FAILED
+    change.error = "the device did not reach the requested values: " + (command.error or "it stopped short")
+    return [{"type": "settings_failed", "change_id": change.id, "text": change.error, **base}]
+
+
+def _applied(db: Session, clock: Clock, command: DeviceCommand, session: TherapySession) -> list[Event]:
+    if command.kind is CommandKind.STOP:
+        return [_command_event(command, "The device stopped.")]
+    rule = _STATE_AFTER.get(command.kind)
+    if rule is None:
+        return [_command_event(command, None)]
+    if session.pending_action == command.kind.value:
+        session.pending_action = None
+    from_states, to_state = rule
+    if session.state not in from_states:
+        return [_command_event(command, None)]
+    old = session.state
+    session.state = to_state
+    if to_state is SessionState.RUNNING:
+        session.device_halt_text = None
+    audit.record(
+        db,
+        clock,
+        action=f"session.{command.kind.value}_applied",
+        target=f"session:{session.id}",
+        outcome="applied",
+        device=db.get(Device, session.device_id),
+        session_id=session.id,
+        old={"state": old.value},
+        applied={"state": to_state.value},
+    )
+    return [_command_event(command, None), session_event(session, cause=f"{command.kind.value}_applied")]
+
+
+def _not_applied(
+    db: Session, clock: Clock, command: DeviceCommand, session: TherapySession, why: str
+) -> list[Event]:
+    text = f"The device did not {_VERB[command.kind]}: {why}"
+    events = [_command_event(command, text)]
+    if command.setting_change_id is not None:
+        change = db.get(SettingChange, command.setting_change_id)
+        if change is not None and change.state is SettingChangeState.PENDING:
+            change.state = _CHANGE_STATE_OF.get(command.state, SettingChangeState.FAILED)
+            change.error = why
+            _revert_requested(session, change)
+            events.append(
+                {"type": "settings_failed", "session_id": session.id, "change_id": change.id, "text": text}
+            )
+    if command.kind is CommandKind.STOP:
+        events += _retry_stop(db, clock, command, session, why)
+        return events
+    if session.pending_action == command.kind.value:
+        session.pending_action = None
+        if command.kind is CommandKind.START and session.state is SessionState.CREATED:
+            session.active_device_id = None  # the device never started: free it for another try
+            session.started_at = None
+        events.append(session_event(session, cause=f"{command.kind.value}_not_applied", text=text))
+    audit.record(
+        db,
+        clock,
+        action=f"session.{command.kind.value}_not_applied",
+        target=f"command:{command.id}",
+        outcome=command.state.value.lower(),
+        device=db.get(Device, session.device_id),
+        session_id=session.id,
+        applied={"error": why[:200]},
+    )
+    return events
+
+
+def _revert_requested(session: TherapySession, change: SettingChange) -> None:
+    """A change that never took: the session's request is what the device applies (or what it was)."""
+    session.requested_assistance_left = session.applied_assistance_left or change.old_assistance_left
+    session.requested_assistance_right = session.applied_assistance_right or change.old_assistance_right
+    session.requested_gait_period_s = session.applied_gait_period_s or change.old_gait_period_s
+
+
+def _retry_stop(
+    db: Session, clock: Clock, command: DeviceCommand, session: TherapySession, why: str
+) -> list[Event]:
+    tries = db.scalars(
+        select(DeviceCommand.id).where(
+            DeviceCommand.session_id == session.id, DeviceCommand.kind == CommandKind.STOP
+        )
+    ).all()
+    alarms.raise_server_alarm(
+        db,
+        clock,
+        code=STOP_NOT_CONFIRMED_ALARM_CODE,
+        text=(
+            f"The device did not confirm STOP ({why}). It is sent again; if the orthosis still walks, "
+            "use its own stop button."
+        ),
+        severity=AlarmSeverity.CRITICAL,
+        device_id=session.device_id,
+        session_id=session.id,
+    )
+    if len(tries) >= MAX_STOP_RETRIES:
+        logger.error("session %s: STOP not confirmed after %s tries", session.id, len(tries))
+        return [_alarm_event(session, STOP_NOT_CONFIRMED_ALARM_CODE)]
+    again = OutboxCommandSink(db, clock).send_stop(session.device_id, session.id)
+    logger.warning(
+        "session %s: STOP %s not confirmed (%s); sent again as %s", session.id, command.id, why, again.id
+    )
+    return [_alarm_event(session, STOP_NOT_CONFIRMED_ALARM_CODE)]
+
+
+def _command_event(command: DeviceCommand, text: str | None) -> Event:
+    failed = command.state is not CommandState.APPLIED
+    return {
+        "type": "command_failed" if failed else "command_acked",
+        "command_id": command.id,
+        "kind": command.kind.value,
+        "session_id": command.session_id,
+        "outcome": command.state.value,
+        "error": command.error,
+        "text": text,
+        "expired": command.state is CommandState.EXPIRED,
+    }
+
+
+def _alarm_event(session: TherapySession, code: int) -> Event:
+    return {
+        "type": "alarm",
+        "state": "raised",
+        "code": code,
+        "session_id": session.id,
+        "severity": "critical",
+    }
+
+
+# -- deadlines -----------------------------------------------------------------------------------------
+
+
+def expire_due(db: Session, clock: Clock) -> list[tuple[int, Event]]:
+    """Settles every command whose deadline passed: EXPIRED if never sent, UNANSWERED if sent; commits.
+
+    Returns:
+        ``(device_id, event)`` pairs to publish.
+    """
+    now = clock()
+    due = db.scalars(
+        select(DeviceCommand).where(
+            DeviceCommand.state == CommandState.PENDING,
+            DeviceCommand.deadline_at.is_not(None),
+            DeviceCommand.deadline_at <= now,
+        )
+    ).all()
+    events: list[tuple[int, Event]] = []
+    for command in due:
+        assert command.deadline_at is not None
+        if command.sent_at is not None and now < command.deadline_at + timedelta(seconds=ANSWER_GRACE_S):
+            continue
+        session = db.get(TherapySession, command.session_id)
+        if session is None:
+            continue
+        if command.sent_at is None:
+            command.state = CommandState.EXPIRED
+            command.error = "not delivered before its deadline (the device link was down); never applied"
+        else:
+            command.state = CommandState.UNANSWERED
+            command.error = "sent, but the device did not answer by its deadline"
+        command.acked_at = now
+        events += [(command.device_id, e) for e in _not_applied(db, clock, command, session, command.error)]
+    if due:
+        db.commit()
+    return events
+
+
+# -- the device's own report ---------------------------------------------------------------------------
+
+
+def reconcile(db: Session, clock: Clock, device_id: int, report: DeviceState) -> list[Event]:
+    """Brings the device's commands and session in line with what it reports it does; commits.
+
+    Commands the device lists as carried out are settled as applied (their acks were lost with a link);
+    the active session's state follows the device (walking, standing, halted with the reason); a device
+    that walks for no session the server runs is sent a STOP; settings nobody asked for raise an alarm.
+    """
+    events: list[Event] = []
+    applied_ids = set(report.applied_command_ids)
+    for command in pending_of_device(db, device_id):
+        session = db.get(TherapySession, command.session_id)
+        if command.id in applied_ids and session is not None:
+            ack = Ack(id=command.id, outcome=CommandOutcome.APPLIED, applied=report.applied, settled=True)
+            events += _settle(db, clock, command, session, ack)
+    session = TherapySessionRepository(db).active_on_device(device_id)
+    if session is not None:
+        events += _follow_device(db, clock, session, report)
+    events += _stop_strays(db, clock, device_id, session, report)
+    db.commit()
+    return events
+
+
+def _follow_device(db: Session, clock: Clock, session: TherapySession, report: DeviceState) -> list[Event]:
+    before = (session.state, session.device_activity, session.device_halt_text)
+    session.device_activity = report.activity.value
+    session.device_reported_at = clock()
+    events: list[Event] = []
+    if session.pending_action is None and session.state is not SessionState.CREATED:
+        _state_from_activity(session, report)
+    if report.applied is not None and session.state is not SessionState.CREATED:
+        events += _check_unrequested(db, clock, session, report.applied)
+    if (session.state, session.device_activity, session.device_halt_text) != before:
+        if session.state is not before[0]:
+            audit.record(
+                db,
+                clock,
+                action="session.device_reported",
+                target=f"session:{session.id}",
+                outcome=report.activity.value,
+                device=db.get(Device, session.device_id),
+                session_id=session.id,
+                old={"state": before[0].value},
+                applied={"state": session.state.value, "halt": report.halt_text},
+            )
+        events.append(session_event(session, cause="device_report", text=session.device_halt_text))
+    return events
+
+
+_STANDING_TEXT = (
+    "The device is standing although the session runs (it was restarted, or stopped at the device). "
+    "Press Resume to walk again."
+)
+
+
+def _state_from_activity(session: TherapySession, report: DeviceState) -> None:
+    activity, state = report.activity, session.state
+    if activity is DeviceActivity.WALKING and state in (SessionState.HALTED, SessionState.RECOVERED):
+        session.state, session.device_halt_text = SessionState.RUNNING, None
+    elif activity is DeviceActivity.WALKING and state is SessionState.PAUSED:
+        session.state = SessionState.RUNNING
+        session.device_halt_text = None
+    elif activity is DeviceActivity.HALTED and state in (SessionState.RUNNING, SessionState.RECOVERED):
+        session.state, session.device_halt_text = SessionState.HALTED, report.halt_text
+    elif activity is DeviceActivity.HALTED and state is SessionState.HALTED:
+        session.device_halt_text = report.halt_text
+    elif activity is DeviceActivity.STANDING and state is SessionState.RUNNING:
+        session.state, session.device_halt_text = SessionState.HALTED, _STANDING_TEXT
+    elif activity is DeviceActivity.STANDING and state is SessionState.RECOVERED:
+        session.state = SessionState.PAUSED
+
+
+def _check_unrequested(
+    db: Session, clock: Clock, session: TherapySession, applied: AppliedValues
+) -> list[Event]:
+    pending_settings = any(
+        c.setting_change_id is not None and c.session_id == session.id
+        for c in pending_of_device(db, session.device_id)
+    )
+    expected = (
+        session.applied_assistance_left
+        if session.applied_assistance_left is not None
+        else session.requested_assistance_left,
+        session.applied_assistance_right
+        if session.applied_assistance_right is not None
+        else session.requested_assistance_right,
+        session.applied_gait_period_s
+        if session.applied_gait_period_s is not None
+        else session.requested_gait_period_s,
+    )
+    got = (applied.assistance_left, applied.assistance_right, applied.gait_period_s)
+    _set_session_applied(session, applied, clock())
+    if pending_settings or all(math.isclose(a, b, abs_tol=0.02) for a, b in zip(expected, got, strict=True)):
+        return []
+    text = (
+        "The device runs settings nobody requested: assistance left "
+        f"{got[0] * 100:.0f} %, right {got[1] * 100:.0f} %, gait period {got[2]:.2f} s "
+        f"(expected {expected[0] * 100:.0f} %, {expected[1] * 100:.0f} %, {expected[2]:.2f} s). "
+        "It may have been restarted. Check the values, then set them again."
+    )
+    alarms.raise_server_alarm(
+        db,
+        clock,
+        code=UNREQUESTED_SETTINGS_ALARM_CODE,
+        text=text,
+        severity=AlarmSeverity.WARNING,
+        device_id=session.device_id,
+        session_id=session.id,
+    )
+    return [{"type": "alarm", "state": "raised", "code": UNREQUESTED_SETTINGS_ALARM_CODE, "text": text}]
+
+
+def _either(applied: float | None, requested: float) -> float:
+    return requested if applied is None else applied
+
+
+def _stop_strays(
+    db: Session, clock: Clock, device_id: int, active: TherapySession | None, report: DeviceState
+) -> list[Event]:
+    """A device that walks for a session that is not active gets a STOP (a STOP lost somewhere)."""
+    if report.activity is not DeviceActivity.WALKING:
+        return []
+    target: TherapySession | None = None
+    if report.session_id is not None and (active is None or report.session_id != active.id):
+        target = db.get(TherapySession, report.session_id)
+    elif report.session_id is None and active is None:
+        target = _latest_session(db, device_id)
+    if target is None or target.device_id != device_id or target.state is not SessionState.STOPPED:
+        return []
+    if _has_pending_stop(db, target.id):
+        return []
+    OutboxCommandSink(db, clock).send_stop(device_id, target.id)
+    text = (
+        f"The device walks although session {target.id} is stopped: STOP is sent again. "
+        "If the orthosis still walks, use its own stop button."
+    )
+    alarms.raise_server_alarm(
+        db,
+        clock,
+        code=UNREQUESTED_SETTINGS_ALARM_CODE,
+        text=text,
+        severity=AlarmSeverity.CRITICAL,
+        device_id=device_id,
+        session_id=target.id,
+    )
+    logger.warning("device %s walks for stopped session %s: STOP sent again", device_id, target.id)
+    return [{"type": "alarm", "state": "raised", "code": UNREQUESTED_SETTINGS_ALARM_CODE, "text": text}]
+
+
+def _latest_session(db: Session, device_id: int) -> TherapySession | None:
+    return db.scalars(
+        select(TherapySession).where(TherapySession.device_id == device_id).order_by(TherapySession.id.desc())
+    ).first()
+
+
+def _has_pending_stop(db: Session, session_id: int) -> bool:
+    return (
+        db.scalars(
+            select(DeviceCommand.id).where(
+                DeviceCommand.session_id == session_id,
+                DeviceCommand.kind == CommandKind.STOP,
+                DeviceCommand.state == CommandState.PENDING,
+            )
+        ).first()
+        is not None
+    )
+
+
+def mark_sent(db: Session, clock: Clock, command_ids: Iterable[int]) -> None:
+    """Notes when commands first went out (a command sent is UNANSWERED, not EXPIRED, past its deadline)."""
+    ids = list(command_ids)
+    if not ids:
+        return
+    now = clock()
+    for command in db.scalars(select(DeviceCommand).where(DeviceCommand.id.in_(ids))).all():
+        if command.sent_at is None:
+            command.sent_at = now
+    db.commit()
+
+
+def unfinished(commands: Sequence[DeviceCommand]) -> list[int]:
+    """Ids of the commands still PENDING."""
+    return [c.id for c in commands if c.state is CommandState.PENDING]

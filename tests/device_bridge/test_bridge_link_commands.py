@@ -1,0 +1,173 @@
+"""The bridge's command rules (DESIGN §9) against a controller LocalNode on a virtual bus."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import can
+import canopen
+import numpy as np
+import pytest
+
+from cowalk.can_layout import CONTROLLER_NODE_ID, EMCY_HEARTBEAT_LOST
+from cowalk.link_protocol import (
+    Command,
+    CommandKind,
+    CommandOutcome,
+    DeviceActivity,
+    HaltReason,
+    SettingsValues,
+)
+from device_bridge.alarms import Alarm, AlarmSource
+from device_bridge.decoder import N_SAMPLE_COLUMNS, SAMPLE_INDEX
+from device_bridge.device_report import HALT_GRACE_S, STABLE_S, DeviceStateTracker
+from device_bridge.link_commands import CommandRunner
+from device_bridge.settings import SettingsClient
+from tests.device_bridge.test_bridge_settings import Controller, controller_dictionary
+
+SETTINGS = SettingsValues(assistance_left=0.4, assistance_right=0.6, gait_period_s=2.0)
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now_s = 100.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+@pytest.fixture
+def channel(request: pytest.FixtureRequest) -> str:
+    return f"runner-{request.node.name}-right"
+
+
+@pytest.fixture
+def controller(channel: str) -> Iterator[Controller]:
+    network = canopen.Network()
+    network.NOTIFIER_CYCLE = 0.05
+    network.connect(interface="virtual", channel=channel)
+    node = canopen.LocalNode(1, controller_dictionary())
+    network.add_node(node)
+    device = Controller(node, network)
+    node.add_write_callback(device.on_write)
+    node.add_read_callback(device.on_read)
+    yield device
+    network.disconnect()
+
+
+@pytest.fixture
+def clock() -> Clock:
+    return Clock()
+
+
+@pytest.fixture
+def runner(channel: str, clock: Clock) -> Iterator[CommandRunner]:
+    settings = SettingsClient(lambda: can.Bus(interface="virtual", channel=channel), timeout_s=1.0)
+    yield CommandRunner(lambda: settings, clock)
+    settings.close()
+
+
+def _command(command_id: int, kind: CommandKind, session_id: int = 5, **fields: object) -> Command:
+    return Command(id=command_id, kind=kind, session_id=session_id, age_s=0.0, **fields)  # type: ignore[arg-type]
+
+
+def test_a_command_reaching_its_turn_past_its_deadline_is_expired_and_nothing_is_written(
+    controller: Controller, runner: CommandRunner, clock: Clock
+) -> None:
+    command = _command(1, CommandKind.START, settings=SETTINGS, ttl_s=0.5)
+    ack = runner.execute(command, received_s=clock.now_s - 0.6)  # 0.6 s waited here: 0.1 s too late
+    assert ack.outcome is CommandOutcome.EXPIRED
+    assert controller.writes == []
+    fresh = runner.execute(
+        _command(2, CommandKind.START, settings=SETTINGS, ttl_s=0.5), received_s=clock.now_s
+    )
+    assert fresh.outcome is CommandOutcome.APPLIED
+    assert controller.applied[4] == 1  # walking
+
+
+def test_after_a_stop_every_other_command_of_its_session_is_superseded_and_not_written(
+    controller: Controller, runner: CommandRunner
+) -> None:
+    assert runner.execute(_command(9, CommandKind.STOP)).outcome is CommandOutcome.APPLIED
+    writes = list(controller.writes)
+    # A START and a RESUME accepted before the STOP, arriving after it (a cut link), and a late settings.
+    for late in (
+        _command(7, CommandKind.START, settings=SETTINGS, ttl_s=5.0),
+        _command(8, CommandKind.RESUME, ttl_s=5.0),
+        _command(10, CommandKind.SETTINGS, settings=SETTINGS, ttl_s=5.0),
+    ):
+        ack = runner.execute(late)
+        assert ack.outcome is CommandOutcome.SUPERSEDED, late
+        assert "STOP command 9" in (ack.error or "")
+    assert controller.writes == writes
+    assert controller.applied[4] == 0
+    # Another session's commands are not affected.
+    other = runner.execute(_command(11, CommandKind.START, session_id=6, settings=SETTINGS, ttl_s=5.0))
+    assert other.outcome is CommandOutcome.APPLIED
+    assert runner.session_id == 6
+
+
+def test_a_command_sent_again_after_a_reconnect_gets_its_first_answer_and_is_not_applied_twice(
+    controller: Controller, runner: CommandRunner
+) -> None:
+    first = runner.execute(_command(3, CommandKind.SETTINGS, settings=SETTINGS, ttl_s=5.0))
+    writes = list(controller.writes)
+    again = runner.execute(_command(3, CommandKind.SETTINGS, settings=SETTINGS, ttl_s=0.0))  # even late
+    assert again == first
+    assert again.outcome is CommandOutcome.APPLIED
+    assert controller.writes == writes
+    assert runner.applied_command_ids() == [3]
+
+
+def test_a_stop_sent_again_is_applied_again(controller: Controller, runner: CommandRunner) -> None:
+    runner.execute(_command(4, CommandKind.STOP))
+    controller.applied[4] = 1  # someone made it walk at the device
+    assert runner.execute(_command(4, CommandKind.STOP)).outcome is CommandOutcome.APPLIED
+    assert controller.applied[4] == 0
+
+
+def _row(walking: float) -> np.ndarray:
+    row = np.full(N_SAMPLE_COLUMNS, np.nan)
+    row[SAMPLE_INDEX["walking"]] = walking
+    row[SAMPLE_INDEX["left_assistance"]] = 0.4
+    row[SAMPLE_INDEX["right_assistance"]] = 0.6
+    row[SAMPLE_INDEX["gait_period_s"]] = 2.0
+    return row
+
+
+def test_a_device_told_to_walk_that_stands_after_losing_the_heartbeat_is_halted_with_the_reason(
+    controller: Controller, runner: CommandRunner, clock: Clock
+) -> None:
+    tracker = DeviceStateTracker(runner)
+    runner.execute(_command(1, CommandKind.START, settings=SETTINGS, ttl_s=5.0))
+    walking = tracker.report(_row(1.0), (), clock.now_s)
+    assert (walking.activity, walking.session_id, walking.applied_command_ids) == (
+        DeviceActivity.WALKING,
+        5,
+        [1],
+    )
+    lost = Alarm(
+        EMCY_HEARTBEAT_LOST, CONTROLLER_NODE_ID, "right", 0x11, clock.now_s, "lost", AlarmSource.EMCY
+    )
+    clock.now_s += HALT_GRACE_S
+    halted = tracker.report(_row(0.0), (lost,), clock.now_s)
+    assert (halted.activity, halted.halt_reason) == (DeviceActivity.HALTED, HaltReason.BRIDGE_HEARTBEAT_LOST)
+    assert "Resume" in (halted.halt_text or "")
+    # The alarm clears (the heartbeat is back) but the device still stands: still halted, same reason.
+    still = tracker.report(_row(0.0), (), clock.now_s + 1.0)
+    assert (still.activity, still.halt_reason) == (DeviceActivity.HALTED, HaltReason.BRIDGE_HEARTBEAT_LOST)
+    # Paused by the therapist, standing is what it was told.
+    runner.execute(_command(2, CommandKind.PAUSE, ttl_s=5.0))
+    assert tracker.report(_row(0.0), (), clock.now_s + 2.0).activity is DeviceActivity.STANDING
+
+
+def test_a_change_of_what_the_device_does_is_reported_once_it_has_held(
+    controller: Controller, runner: CommandRunner, clock: Clock
+) -> None:
+    tracker = DeviceStateTracker(runner)
+    tracker.reported(tracker.report(_row(1.0), (), clock.now_s))
+    standing = tracker.report(_row(0.0), (), clock.now_s)
+    assert not tracker.changed(standing, clock.now_s)  # a TPDO4 lagging a command: not yet
+    assert not tracker.changed(standing, clock.now_s + STABLE_S / 2)
+    assert tracker.changed(standing, clock.now_s + STABLE_S + 0.001)
+    assert not tracker.changed(standing, clock.now_s + 2 * STABLE_S)  # said once
