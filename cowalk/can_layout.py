@@ -14,6 +14,15 @@ pressures). Slower: each drive's TPDO2 (velocity 0x606C, every 10th SYNC: 100 Hz
 and at once on a stance change), the applied settings (10 Hz, and at once on a change), heartbeats
 (10 Hz). That is about 74 % of the bus.
 
+Per cycle: the 1 kHz frames take 700 of the 1,000 bits a 1 Mbit/s bus moves in 1 ms at worst-case stuffing,
+so the slow frames are staggered over the cycles of each 10-cycle slot block (``SLOT_CYCLES``): the gait
+state in slot 0, the applied settings in slot 2 (cycle 2 of each 100), the drives' velocity in slot 5, the
+heartbeats of nodes 1, 2, 3 in cycles 1, 3, 7 of each 100 ms period (``HEARTBEAT_CYCLE_OFFSET``). An
+event-driven transmission goes only in the slots its PDO may use (``PdoLayout.event_slots``; else it waits
+for the next one): the gait state in any slot but 2 and 5, the applied settings in slot 2 only. The bridge's
+own heartbeat is not tied to the device's cycles: ``cycle_load`` reserves room for it in every cycle. The
+worst cycle is then 965 bits (``worst_cycle_load``); acyclic EMCY, SDO and NMT frames are outside the budget.
+
 Drive velocity: 0x606C at 1 kHz would take each bus to 91 % (two more 4-byte frames per cycle, 190 bits),
 so it has its own TPDO2 every 10th SYNC, 100 Hz (+1.9 %; every 5th or 3rd SYNC would fit at 75 % or 78 %
 but leave little room for SDO and EMCY bursts, every 2nd would not: 81 %). Its SYNC start value
@@ -44,6 +53,10 @@ HEARTBEAT_PRODUCER_MS = 100
 """Every node's heartbeat period (0x1017)."""
 HEARTBEAT_CONSUMER_FACTOR = 2.5
 """A node is lost after this many producer periods without a heartbeat."""
+CYCLE_BITS = BITRATE_BIT_S // CYCLE_HZ
+"""What one bus moves in one SYNC cycle: 1,000 bits."""
+SLOT_CYCLES = 10
+"""The slow frames' schedule repeats in blocks of 10 cycles (slot = cycle % 10) within their periods."""
 
 CONTROLLER_NODE_ID = 1
 DRIVE_A_NODE_ID = 2
@@ -151,6 +164,10 @@ class PdoLayout:
         sync_start: CiA 301 0x18xx sub 6, for a PDO sent every ``period_ms``-th SYNC: the SYNC counter
             value of its first transmission (0: from the first SYNC). It then goes whenever the counter
             is this value modulo the period (``SYNC_COUNTER_OVERFLOW`` is a multiple of the period).
+        timer_offset: for an event-timer PDO (transmission type 254, no SYNC start): the cycle within each
+            period its timed transmission goes in (the device's choice, to spread the bus load).
+        event_slots: for an event-driven PDO: the slots (``cycle % SLOT_CYCLES``) an extra transmission on
+            a change may go in; in the others it waits for the next of these.
     """
 
     name: str
@@ -162,11 +179,17 @@ class PdoLayout:
     pdo_number: int = 1
     rpdo: bool = False
     sync_start: int = 0
+    timer_offset: int = 0
+    event_slots: frozenset[int] = frozenset()
 
     @property
     def cycle_offset(self) -> int:
         """The cycle within each period that carries the PDO's cyclic transmission (0 = the first)."""
-        return (self.sync_start - 1) % self.period_ms if self.sync_start else 0
+        return (self.sync_start - 1) % self.period_ms if self.sync_start else self.timer_offset
+
+    def may_send_event(self, cycle: int) -> bool:
+        """True if an event-driven extra transmission may go in ``cycle`` (0-based)."""
+        return self.event_driven and cycle % SLOT_CYCLES in self.event_slots
 
     def is_due(self, cycle: int) -> bool:
         """True if the cyclic schedule sends the PDO in ``cycle`` (0-based; its SYNC counter is
@@ -229,6 +252,7 @@ CONTROLLER_TPDO3 = PdoLayout(
     period_ms=10,
     event_driven=True,
     pdo_number=3,
+    event_slots=frozenset({0, 1, 3, 4, 6, 7, 8, 9}),
 )
 CONTROLLER_TPDO4 = PdoLayout(
     "controller_tpdo4",
@@ -244,6 +268,8 @@ CONTROLLER_TPDO4 = PdoLayout(
     period_ms=100,
     event_driven=True,
     pdo_number=4,
+    timer_offset=2,
+    event_slots=frozenset({2}),
 )
 TORQUE_RPDO = PdoLayout(
     "torque_rpdo",
@@ -311,6 +337,17 @@ BUS_PDOS: tuple[PdoLayout, ...] = (
 )
 """What each leg's bus carries, besides SYNC, heartbeats, EMCY and SDO."""
 BUS_NODES = (CONTROLLER_NODE_ID, DRIVE_A_NODE_ID, DRIVE_B_NODE_ID, BRIDGE_NODE_ID)
+HEARTBEAT_CYCLE_OFFSET = {CONTROLLER_NODE_ID: 1, DRIVE_A_NODE_ID: 3, DRIVE_B_NODE_ID: 7}
+"""The cycle within each heartbeat period (0x1017) a device node sends its heartbeat in: one node per cycle,
+none in the slots of the gait state (0), the applied settings (2) or the drives' velocity (5)."""
+UNSCHEDULED_HEARTBEATS = (BRIDGE_NODE_ID,)
+"""Heartbeats produced off the device's cycles (the bridge's own timer): reserved for in every cycle."""
+
+
+def heartbeat_is_due(node_id: int, cycle: int, period_ms: int = HEARTBEAT_PRODUCER_MS) -> bool:
+    """True if device node ``node_id`` sends its heartbeat in ``cycle`` (0-based; never in cycle 0, the
+    boot-up's)."""
+    return cycle > 0 and cycle % period_ms == HEARTBEAT_CYCLE_OFFSET[node_id] % period_ms
 
 
 @dataclass(frozen=True)
@@ -394,6 +431,50 @@ def pdo_bits_in_cycle(cycle: int) -> int:
     """
     bits = frame_bits_worst_case(1)
     return bits + sum(frame_bits_worst_case(p.dlc) for p in BUS_PDOS if p.is_due(cycle))
+
+
+@dataclass(frozen=True)
+class CycleLoad:
+    """The frames one SYNC cycle can carry at most, and their worst-case bits.
+
+    Attributes:
+        cycle: the cycle (0-based).
+        frames: ``(name, data bytes)`` of each frame: SYNC, the PDOs due, the event-driven PDOs that may
+            go, the heartbeats due, and the reserve for the heartbeats not tied to the cycle.
+    """
+
+    cycle: int
+    frames: tuple[tuple[str, int], ...]
+
+    @property
+    def bits(self) -> int:
+        """Worst-case bits of the frames."""
+        return sum(frame_bits_worst_case(n) for _, n in self.frames)
+
+    @property
+    def budget_fraction(self) -> float:
+        """Share of the cycle's ``CYCLE_BITS``."""
+        return self.bits / CYCLE_BITS
+
+
+def cycle_load(cycle: int) -> CycleLoad:
+    """The most one leg's bus can have to carry in ``cycle`` (0-based) in steady operation."""
+    frames = [("sync", 1)]
+    frames += [(p.name, p.dlc) for p in BUS_PDOS if p.is_due(cycle) or p.may_send_event(cycle)]
+    frames += [(f"heartbeat_{n:#04x}", 1) for n in HEARTBEAT_CYCLE_OFFSET if heartbeat_is_due(n, cycle)]
+    frames += [(f"heartbeat_{n:#04x}", 1) for n in UNSCHEDULED_HEARTBEATS]
+    return CycleLoad(cycle, tuple(frames))
+
+
+def schedule_cycles() -> int:
+    """Cycles after which the schedule repeats (the periods' least common multiple, SYNC counter included)."""
+    periods = (p.period_ms for p in BUS_PDOS)
+    return math.lcm(SYNC_COUNTER_OVERFLOW, HEARTBEAT_PRODUCER_MS, SLOT_CYCLES, *periods)
+
+
+def worst_cycle_load() -> CycleLoad:
+    """The cycle with the most worst-case bits (the first such one)."""
+    return max((cycle_load(k) for k in range(schedule_cycles())), key=lambda c: c.bits)
 
 
 def computed_bus_loads() -> tuple[BusLoad, ...]:

@@ -17,7 +17,13 @@ import time
 from types import FrameType
 from typing import Any, TextIO
 
-from cowalk.can_layout import BUS_LOAD_LIMIT, computed_bus_loads
+from cowalk.can_layout import (
+    BUS_LOAD_LIMIT,
+    CYCLE_BITS,
+    computed_bus_loads,
+    frame_bits_worst_case,
+    worst_cycle_load,
+)
 from device_bridge.bridge import Bridge
 from device_bridge.errors import BridgeError
 from device_bridge.replay import replay
@@ -141,10 +147,14 @@ def busload(json_output: bool, stream: TextIO | None = None) -> int:
     """Print the computed worst-case load per bus (``cowalk bridge busload [--json]``); returns 0.
 
     JSON shape: ``{"buses": [{"name", "load_fraction", "frames_per_s", "bits_per_s", "items": [{"name",
-    "data_bytes", "frames_per_s", "bits_per_s"}]}], "limit": 0.8}``.
+    "data_bytes", "frames_per_s", "bits_per_s"}], "worst_cycle": {"cycle", "bits", "budget_bits",
+    "budget_fraction", "frames": [{"name", "data_bytes", "bits"}]}}], "limit": 0.8}``: ``worst_cycle`` is
+    the SYNC cycle with the most worst-case bits (``cowalk.can_layout.worst_cycle_load``) against the
+    1,000 bits a 1 Mbit/s bus moves per 1 ms cycle.
     """
     out = sys.stdout if stream is None else stream
     loads = computed_bus_loads()
+    worst = worst_cycle_load()  # both legs' buses carry the same schedule
     if json_output:
         doc = {
             "buses": [
@@ -162,6 +172,16 @@ def busload(json_output: bool, stream: TextIO | None = None) -> int:
                         }
                         for i in load.items
                     ],
+                    "worst_cycle": {
+                        "cycle": worst.cycle,
+                        "bits": worst.bits,
+                        "budget_bits": CYCLE_BITS,
+                        "budget_fraction": worst.budget_fraction,
+                        "frames": [
+                            {"name": name, "data_bytes": n, "bits": frame_bits_worst_case(n)}
+                            for name, n in worst.frames
+                        ],
+                    },
                 }
                 for load in loads
             ],
@@ -173,7 +193,8 @@ def busload(json_output: bool, stream: TextIO | None = None) -> int:
         out.write(
             f"{load.name} bus: {100 * load.load_fraction:.1f} % of {load.bitrate_bit_s / 1e6:g} Mbit/s "
             f"(limit {100 * BUS_LOAD_LIMIT:.0f} %), {load.frames_per_s:.0f} frames/s, "
-            f"{load.bits_per_s:.0f} bit/s\n"
+            f"{load.bits_per_s:.0f} bit/s; worst cycle {worst.bits} of {CYCLE_BITS} bits "
+            f"({100 * worst.budget_fraction:.1f} %): {', '.join(name for name, _ in worst.frames)}\n"
         )
         for i in load.items:
             out.write(

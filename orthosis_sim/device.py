@@ -7,9 +7,11 @@ Each ``cycle()`` (CiA 301 synchronous operation, paper §III.C at 1 kHz):
 3. SYNC (counter 1..240) on both buses;
 4. one tick of the ``SimulatedOrthosis``;
 5. per bus: the torque RPDO, each drive's TPDO1, each drive's TPDO2 (velocity) every 10th SYNC from
-   counter 6, controller TPDO1/TPDO2; TPDO3 every 10 ms and at once on a stance change; TPDO4 every 100 ms
-   and at once (at most every 10 ms) when the applied settings change; heartbeats every 100 ms of
-   simulated time; EMCY when a fault starts or ends.
+   counter 6, controller TPDO1/TPDO2; TPDO3 every 10 ms and on a stance change; TPDO4 every 100 ms and
+   (at most every 10 ms) when the applied settings change; heartbeats every 100 ms of simulated time, each
+   node in its own cycle of the period; EMCY when a fault starts or ends. The slow frames and the
+   event-driven ones go only in the cycles ``cowalk.can_layout`` gives them (``cycle_load``), so that no
+   cycle carries more than the bus moves in 1 ms.
 
 The cyclic PDOs are raw ``can.Message``s (canopen's PDO classes are too slow at 6,000 frames/s per bus):
 ``orthosis_sim.cyclic`` encodes every field of both buses in one vectorised pass per cycle into
@@ -64,8 +66,6 @@ HEARTBEAT_CONSUMER_CYCLES = round(lay.HEARTBEAT_PRODUCER_MS * lay.HEARTBEAT_CONS
 """The controller's consumer heartbeat time for the bridge (0x1016), in 1 ms cycles."""
 SATURATION_EMCY_TICKS = 200
 """A pulley at τ_lim for this many consecutive ticks (200 ms) raises EMCY 0xFF01, once per episode."""
-TPDO3_PERIOD_CYCLES = lay.CONTROLLER_TPDO3.period_ms
-TPDO4_PERIOD_CYCLES = lay.CONTROLLER_TPDO4.period_ms
 TPDO4_INHIBIT_CYCLES = 10
 """CiA 301 inhibit time of TPDO4 (0x1803 sub 3 = 100 × 100 µs)."""
 # CiA 301 0x1001 error register bits.
@@ -360,7 +360,8 @@ class SimulatedDevice:
             self._publish_controller(bus, k, self._latest, send)
         for node in bus.node_list:
             period = node.nmt.heartbeat_time_ms
-            if period and k and k % period == 0:
+            # Each node in its own cycle of the period (lay.HEARTBEAT_CYCLE_OFFSET), never with the slow PDOs.
+            if period and lay.heartbeat_is_due(node.node_id, k, period):
                 send(device_frame(lay.HEARTBEAT_BASE + node.node_id, bytes((node.nmt.state_code,))))
         bus.network.send_frames(out)
 
@@ -371,7 +372,9 @@ class SimulatedDevice:
         send(bus.frames.fill(lay.CONTROLLER_TPDO2.cob_id))
         state = self._gait_state_bits
         flags = state & (lay.STATE_STANCE_RIGHT | lay.STATE_STANCE_LEFT)
-        if k % TPDO3_PERIOD_CYCLES == 0 or flags != bus.last_stance_flags:
+        tpdo3 = lay.CONTROLLER_TPDO3
+        # A stance change goes at once if its slot allows it, else in the next cycle that does (cycle budget).
+        if tpdo3.is_due(k) or (flags != bus.last_stance_flags and tpdo3.may_send_event(k)):
             bus.last_stance_flags = flags
             phase = row[self._i_phase] % 1.0
             values = (row[self._i_torso[0]], row[self._i_torso[1]], phase, state, self.stride_count % 256)
@@ -379,8 +382,13 @@ class SimulatedDevice:
             bus.tpdo3_counts = counts
             send(device_frame(bus.tpdo3.cob_id, bus.tpdo3.pack_counts(counts)))
         applied = self._applied
-        due = k % TPDO4_PERIOD_CYCLES == 0
-        changed = applied != bus.last_tpdo4 and k - bus.last_tpdo4_cycle >= TPDO4_INHIBIT_CYCLES
+        tpdo4 = lay.CONTROLLER_TPDO4
+        due = tpdo4.is_due(k)
+        changed = (
+            applied != bus.last_tpdo4
+            and k - bus.last_tpdo4_cycle >= TPDO4_INHIBIT_CYCLES
+            and tpdo4.may_send_event(k)
+        )
         if due or changed:
             bus.last_tpdo4 = applied
             bus.last_tpdo4_cycle = k

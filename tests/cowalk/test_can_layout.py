@@ -32,8 +32,9 @@ def test_each_drive_sends_its_velocity_0x606c_by_tpdo2_every_10th_sync() -> None
         }
 
 
-def test_pdos_without_a_sync_start_go_from_the_first_cycle_of_each_period() -> None:
+def test_pdos_without_a_sync_start_go_from_the_first_cycle_of_each_period_or_their_timer_offset() -> None:
     assert [k for k in range(30) if lay.CONTROLLER_TPDO3.is_due(k)] == [0, 10, 20]
+    assert [k for k in range(300) if lay.CONTROLLER_TPDO4.is_due(k)] == [2, 102, 202]  # its timer offset
     assert all(lay.CONTROLLER_TPDO1.is_due(k) for k in range(5))
 
 
@@ -59,3 +60,66 @@ def test_the_pdos_due_in_any_cycle_fit_in_that_cycle_at_worst_case_stuffing() ->
     # The drive TPDO2s' SYNC start keeps them out of the gait state's cycles; without it one would not fit.
     tpdo2_bits = 2 * lay.frame_bits_worst_case(4)
     assert lay.pdo_bits_in_cycle(0) + tpdo2_bits > cycle_bits
+
+
+def worst_case_frame_bits(data_bytes: int) -> int:
+    """A classical base frame's bits with worst-case stuffing, from the ISO 11898-1 field widths."""
+    # SOF, 11-bit identifier, RTR, IDE, r0, 4-bit DLC, data, 15-bit CRC: the bits stuffing applies to.
+    stuffable = 1 + 11 + 1 + 1 + 1 + 4 + 8 * data_bytes + 15
+    # CRC delimiter, ACK slot and delimiter, 7-bit EOF, 3-bit intermission: never stuffed.
+    fixed = 1 + 2 + 7 + 3
+    # Worst case: a stuff bit after the first 5 equal bits, then after every 4 more (each stuff bit
+    # starts the next run).
+    return stuffable + fixed + (stuffable - 1) // 4
+
+
+def hand_schedule(k: int) -> list[int]:
+    """Data bytes of every frame one bus can carry in cycle ``k``, written out from the README's plan."""
+    frames = [1, 4, 8, 8, 8, 8]  # SYNC, torque RPDO, two drive TPDO1s, controller TPDO1 and TPDO2
+    slot = k % 10
+    if slot not in (2, 5):
+        frames.append(8)  # gait state TPDO3 (2+2+2+1+1 bytes): slot 0, or a stance change in any other
+    if slot == 2:
+        frames.append(8)  # applied settings TPDO4 (2+2+2+1+1 bytes): cycle 2 of 100, or a change
+    if slot == 5:
+        frames += [4, 4]  # each drive's velocity TPDO2
+    if k % 100 in (1, 3, 7):
+        frames.append(1)  # the heartbeat of node 1, 2 or 3
+    frames.append(1)  # the bridge's heartbeat, which is not tied to the device's cycles
+    return frames
+
+
+def test_the_frame_bits_formula_of_the_layout_is_iso_11898_worst_case_stuffing() -> None:
+    assert worst_case_frame_bits(8) == 135
+    assert worst_case_frame_bits(0) == 55
+    assert [lay.frame_bits_worst_case(n) for n in range(9)] == [worst_case_frame_bits(n) for n in range(9)]
+
+
+def test_no_cycle_carries_more_than_1000_bits_at_worst_case_stuffing_counted_by_hand() -> None:
+    assert [p.dlc for p in (lay.CONTROLLER_TPDO3, lay.CONTROLLER_TPDO4, lay.DRIVE_A_TPDO2)] == [8, 8, 4]
+    cycle_bits = 1_000_000 // 1000
+    per_cycle = [sum(worst_case_frame_bits(n) for n in hand_schedule(k)) for k in range(1200)]
+
+    assert max(per_cycle) <= cycle_bits
+    # 1 kHz frames 65 + 95 + 4 x 135 = 700, the gait state 135, a heartbeat and the bridge's 65 each.
+    assert max(per_cycle) == 965
+    assert [lay.cycle_load(k).bits for k in range(1200)] == per_cycle
+    assert lay.worst_cycle_load().bits == 965
+    assert lay.worst_cycle_load().budget_fraction == 0.965
+
+
+def test_every_slow_frame_and_device_heartbeat_in_one_cycle_would_not_fit() -> None:
+    # The schedule before staggering: TPDO3, TPDO4 and the three heartbeats all in cycle 0 of 100.
+    unstaggered = [1, 4, 8, 8, 8, 8, 8, 8, 1, 1, 1, 1]
+    bits = sum(worst_case_frame_bits(n) for n in unstaggered)
+    assert bits == 1230
+    assert bits > 1000
+
+
+def test_each_device_node_has_its_own_heartbeat_cycle_away_from_the_slow_pdos() -> None:
+    due = {
+        n: [k for k in range(1, 301) if lay.heartbeat_is_due(n, k)]
+        for n in (lay.CONTROLLER_NODE_ID, lay.DRIVE_A_NODE_ID, lay.DRIVE_B_NODE_ID)
+    }
+    assert due == {1: [1, 101, 201], 2: [3, 103, 203], 3: [7, 107, 207]}
+    assert not lay.heartbeat_is_due(lay.CONTROLLER_NODE_ID, 0)  # cycle 0 has the boot-up instead

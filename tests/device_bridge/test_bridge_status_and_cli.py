@@ -104,10 +104,27 @@ def test_busload_prints_the_computed_load_of_each_bus_as_json() -> None:
     assert {"name", "data_bytes", "frames_per_s", "bits_per_s"} <= set(right["items"][0])
 
 
+def test_busload_reports_the_worst_single_cycle_of_each_bus_within_its_1000_bits() -> None:
+    out = io.StringIO()
+    cli.busload(True, out)
+    doc = json.loads(out.getvalue())
+
+    for bus in doc["buses"]:
+        worst = bus["worst_cycle"]
+        names = [f["name"] for f in worst["frames"]]
+        # By hand: SYNC 65, torque RPDO 95, four 8-byte 1 kHz PDOs 135 each, the gait state 135 and two
+        # 1-byte heartbeats 65 each (a device node's and the bridge's).
+        assert sum(f["bits"] for f in worst["frames"]) == worst["bits"] == 965
+        assert names[0] == "sync" and "controller_tpdo3" in names and "heartbeat_0x10" in names
+        assert worst["budget_bits"] == 1000
+        assert worst["budget_fraction"] == pytest.approx(0.965)
+
+
 def test_busload_as_text_names_each_bus_and_its_share() -> None:
     out = io.StringIO()
     cli.busload(False, out)
     assert "right bus: 7" in out.getvalue() and "limit 80 %" in out.getvalue()
+    assert "worst cycle 965 of 1000 bits" in out.getvalue()
 
 
 def parse(*argv: str) -> argparse.Namespace:

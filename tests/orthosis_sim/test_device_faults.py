@@ -21,7 +21,7 @@ def test_a_silenced_drive_sends_nothing_not_even_its_heartbeat(
     device.run_cycles(300)
     ids = collections.Counter(m.arbitration_id for m in drain(right))
     assert ids[0x182] == ids[0x702] == 0
-    assert ids[0x183] == 300 and ids[0x703] == 3  # boot-up and two heartbeats
+    assert ids[0x183] == 300 and ids[0x703] == 4  # boot-up, heartbeats in cycles 7, 107, 207
     assert collections.Counter(m.arbitration_id for m in drain(left))[0x182] == 300
     device.faults.silence_node(lay.DRIVE_A_NODE_ID, bus="right", silent=False)
     device.run_cycles(10)

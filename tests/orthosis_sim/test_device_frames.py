@@ -58,7 +58,7 @@ def test_each_1khz_pdo_comes_exactly_once_per_cycle_with_its_layout_dlc(
         assert all(len(cycle) >= 1 + len(ONE_KHZ) for cycle in split_by_sync(frames))
 
 
-def test_gait_state_goes_every_10_ms_and_at_once_on_a_stance_change(
+def test_gait_state_goes_every_10_ms_and_on_a_stance_change_at_once_or_after_a_full_slot(
     device: SimulatedDevice, listen: Listen
 ) -> None:
     handle = listen("right")
@@ -67,7 +67,14 @@ def test_gait_state_goes_every_10_ms_and_at_once_on_a_stance_change(
     stance = twin.samples[:, [leg_column(RIGHT, "stance"), leg_column(LEFT, "stance")]] > 0.5
     flags = stance[:, 0] * lay.STATE_STANCE_RIGHT + stance[:, 1] * lay.STATE_STANCE_LEFT
     changed = np.concatenate([[True], flags[1:] != flags[:-1]])
-    expected_cycles = [k for k in range(3 * N_CYCLES) if k % 10 == 0 or changed[k]]
+    # Slots 2 and 5 of each 10 cycles carry the applied settings and the drives' velocity: a stance change
+    # there waits one cycle (the bus moves 1,000 bits per cycle).
+    full_slots = {2, 5}
+    expected_cycles, last_sent = [], -1
+    for k in range(3 * N_CYCLES):
+        if k % 10 == 0 or (flags[k] != last_sent and k % 10 not in full_slots):
+            expected_cycles.append(k)
+            last_sent = flags[k]
     assert np.count_nonzero(changed[1:]) >= 4  # the run holds stance changes
     cycles = split_by_sync(drain(handle))
     seen = [
@@ -82,7 +89,7 @@ def test_gait_state_goes_every_10_ms_and_at_once_on_a_stance_change(
         assert int(state) & 0x03 == flags[k]
 
 
-def test_heartbeats_come_every_100_ms_of_simulated_time_after_the_boot_up(
+def test_heartbeats_come_every_100_ms_of_simulated_time_after_the_boot_up_each_node_in_its_own_cycle(
     device: SimulatedDevice, listen: Listen
 ) -> None:
     handle = listen("left")
@@ -90,14 +97,16 @@ def test_heartbeats_come_every_100_ms_of_simulated_time_after_the_boot_up(
     cycles = split_by_sync(drain(handle))
     boot = [m for m in cycles[0] if m.arbitration_id in (0x701, 0x702, 0x703) and m.data[0] == 0]
     assert len(boot) == 3
-    for node_id in (1, 2, 3):
+    # Node 1 in cycle 1 of each 100, node 2 in cycle 3, node 3 in cycle 7: never two in one cycle, and none
+    # in the gait state's (0), the applied settings' (2) or the drive velocity's (5) slots.
+    for node_id, first in ((1, 1), (2, 3), (3, 7)):
         beats = [
             k
             for k, cycle in enumerate(cycles)
             for m in cycle
             if m.arbitration_id == lay.HEARTBEAT_BASE + node_id and m.data[0] == 0x05
         ]
-        assert beats == list(range(100, N_CYCLES, 100))
+        assert beats == list(range(first, N_CYCLES, 100))
 
 
 def test_decoded_pdos_match_the_simulator_telemetry_within_the_wire_resolution(
@@ -139,7 +148,7 @@ def test_each_drive_sends_its_velocity_by_tpdo2_every_10th_sync_from_counter_6(
         assert np.max(np.abs(wire - truth)) <= 0.5 * lay.PULLEY_RAD_S_PER_COUNT * (1 + 1e-9)
 
 
-def test_applied_settings_go_every_100_ms_and_at_once_when_walking_stops(
+def test_applied_settings_go_every_100_ms_in_cycle_2_and_in_the_next_slot_2_when_walking_stops(
     device: SimulatedDevice, listen: Listen
 ) -> None:
     handle = listen("right")
@@ -153,10 +162,10 @@ def test_applied_settings_go_every_100_ms_and_at_once_when_walking_stops(
         for m in cycle
         if m.arbitration_id == lay.CONTROLLER_TPDO4.cob_id
     }
-    assert [k for k in sent if k < 250] == [0, 100, 200]
+    assert [k for k in sent if k < 250] == [2, 102, 202]
     after = [k for k in sent if k >= 250]
-    assert after[0] == 250  # the change goes out in the next cycle, not at the next 100 ms
-    assert sent[250][3] == 0.0 and sent[200][3] == 1.0
+    assert after[0] == 252  # the change goes out in the next cycle of slot 2, not at the next 100 ms
+    assert sent[252][3] == 0.0 and sent[202][3] == 1.0
 
 
 def test_the_applied_settings_follow_the_simulator_in_every_cycle_through_ramps_and_a_link_loss(
