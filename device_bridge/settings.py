@@ -8,6 +8,7 @@ The controller ramps assistance changes; ``0x2010`` reports the setpoints it has
 
 from __future__ import annotations
 
+import io
 import logging
 import math
 import struct
@@ -15,10 +16,12 @@ import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from importlib import resources
 from typing import Any, cast
 
 import can
 import canopen
+from canopen.objectdictionary import ObjectDictionary
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from cowalk.can_layout import (
@@ -48,6 +51,19 @@ ASSISTANCE_SUBINDEX = {"right": 1, "left": 2}
 _U8 = struct.Struct("<B")
 _U16 = struct.Struct("<H")
 _ABORT_SUBINDEX_MISSING = 0x06090011
+CONTROLLER_EDS = "cowalk_controller.eds"
+"""The controller's EDS in ``cowalk/data/eds`` (generated from ``cowalk.can_layout``)."""
+
+
+def controller_object_dictionary(node_id: int = CONTROLLER_NODE_ID) -> ObjectDictionary:
+    """The controller's object dictionary from its packaged EDS, ``$NODEID`` resolved (CiA 306).
+
+    Its entries carry the settings' limits and the scaling (``factor``, ``unit``) of every scaled object.
+    """
+    text = (resources.files("cowalk") / "data" / "eds" / CONTROLLER_EDS).read_text(encoding="ascii")
+    source = io.StringIO(text)
+    source.name = CONTROLLER_EDS
+    return canopen.import_od(source, node_id)
 
 
 @dataclass(frozen=True)
@@ -116,6 +132,9 @@ class SettingsClient:
         open_bus: opens a new handle on the right leg's bus (not the one the bridge polls).
         node_id: the controller's node id.
         timeout_s: SDO response timeout in s.
+
+    Attributes:
+        object_dictionary: the controller's, from its EDS (``controller_object_dictionary``), parsed once.
     """
 
     def __init__(
@@ -132,6 +151,7 @@ class SettingsClient:
         self._bus: can.BusABC | None = None
         self._network: canopen.Network | None = None
         self._node: canopen.RemoteNode | None = None
+        self.object_dictionary = controller_object_dictionary(node_id)
 
     @contextmanager
     def session(self) -> Iterator[None]:
@@ -171,7 +191,7 @@ class SettingsClient:
         except BaseException:
             bus.shutdown()
             raise
-        node = canopen.RemoteNode(self.node_id, canopen.ObjectDictionary())  # type: ignore[no-untyped-call]
+        node = canopen.RemoteNode(self.node_id, self.object_dictionary)
         network.add_node(node)
         node.sdo.RESPONSE_TIMEOUT = self.timeout_s
         node.sdo.MAX_RETRIES = 1  # canopen counts attempts: 1 = no retry

@@ -3,7 +3,10 @@
 Three node kinds: the DSP controller (``cowalk_controller.eds``, node 1 on each leg's bus), the CiA 402
 drive (``cowalk_drive.eds``, nodes 2 and 3) and the device bridge (``cowalk_bridge.eds``, node 0x10: it
 produces a heartbeat, consumes every node's, and is the SDO client of the controller's settings). The
-output is deterministic (no dates), so ``--check`` can fail when the committed files are stale::
+files are written by canopen's own exporter (``canopen.export_od``) from an ``ObjectDictionary`` built here,
+so that what canopen writes is what canopen (and the simulated device) reads back. The output is
+deterministic (the CiA 306 dates and times come from ``EDS_DATE``), so ``--check`` can fail when the
+committed files are stale::
 
     uv run python tools/generate_eds.py           # write cowalk/data/eds/*.eds
     uv run python tools/generate_eds.py --check   # exit 1 if they differ from what the layout gives
@@ -18,15 +21,29 @@ Decisions (repeated in each file's [Comments]):
 - Each drive's TPDO2 (0x1801/0x1A01, velocity 0x606C) is synchronous every 10th SYNC (transmission type
   10) with a SYNC start value (0x1801 sub 6), so it goes in the cycles between the gait state's.
 - PDO parameters are static (``ro``): the device transmits exactly the layout.
+- Scaling: every scaled object carries ``Factor`` (SI units per count, a float), ``Unit`` (ASCII: ``rad``,
+  ``rad/s``, ``N*m``, ``N``, ``s``, ``1``) and a ``Description``: the manufacturer-specific keys canopen reads
+  into ``ODVariable.factor``/``unit``/``description`` (CiA 306 ignores unknown keys). Not the CiA 402 factor
+  objects (0x608F-0x6092): those scale drive units, not the controller's process data, and the torque's
+  pulley side needs the gear ratio anyway. The drive's torques are in N*m at the pulley (per mille of 0x6076
+  times the gear ratio ``DRIVE_RATIO``), its position and velocity in rad and rad/s at the pulley.
+- CiA 301 access: 0x1005, 0x1006, 0x1019 and each 0x1016 entry are ``rw`` (configurable by the master).
+- ASCII only (strict CiA 306 parsers refuse anything else).
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
+import io
 import sys
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+
+from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
+from canopen.objectdictionary.eds import export_eds
 
 from cowalk import can_layout as lay
 
@@ -52,6 +69,14 @@ DATA_TYPE_OF_CODE = {
 }
 VAR, ARRAY, RECORD = 0x7, 0x8, 0x9
 BAUD_RATES_KBIT_S = (10, 20, 50, 125, 250, 500, 800, 1000)
+EDS_DATE = datetime.datetime(2026, 12, 18, 14, 0)
+"""CiA 306 [FileInfo] creation and modification date and time of every file: fixed, so the output is
+deterministic (bump it when the layout changes what the files say)."""
+FILE_VERSION = 2
+"""[FileInfo] FileVersion: 2 since the files carry scaling and are written by canopen's exporter."""
+MODIFIED_BY = "tools/generate_eds.py"
+ORDER_CODE = {1: "COWALK-M2-DSP", 2: "COWALK-M2-DRIVE", 3: "COWALK-BRIDGE"}
+"""[DeviceInfo] OrderCode of each product code (the project's own names: no vendor catalogue exists)."""
 
 # CiA 301 §7.2.2.2: transmission type 1 = synchronous every SYNC, N (1-240) = every Nth SYNC;
 # 254 = event-driven (manufacturer).
@@ -80,6 +105,15 @@ MODE_CYCLIC_SYNC_TORQUE = 10
 TARGET_TORQUE_OBJECT = 0x2106
 """The controller's pulley target torques (sub 1 pulley A, sub 2 pulley B), mapped into its TPDO5."""
 TORQUE_TPDO_NUMBER = 5
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """What one count of a variable is: ``factor`` ``unit`` per count, described."""
+
+    factor: float
+    unit: str
+    description: str = ""
 
 
 @dataclass(frozen=True)
@@ -171,6 +205,67 @@ def layout_mapping(layout: lay.PdoLayout) -> list[int]:
     return [mapping_value(f.index, f.subindex, f.size) for f in layout.fields]
 
 
+UNIT_OF_SUFFIX = (
+    ("_rad_s", "rad/s"),
+    ("_rad", "rad"),
+    ("_nm", "N*m"),
+    ("_torque", "N*m"),
+    ("_n", "N"),
+    ("_s", "s"),
+)
+"""The ASCII unit of a layout field by its name's ending (the telemetry naming); anything else is ``1``."""
+PULLEY_TORQUE_TEXT = (
+    f"N*m at the pulley: per mille of 0x6076 ({lay.MOTOR_RATED_TORQUE_MNM} mN*m) times gear ratio "
+    f"{lay.DRIVE_RATIO}"
+)
+PULLEY_ANGLE_TEXT = (
+    f"rad at the pulley: {lay.ENCODER_COUNTS_PER_MOTOR_REV} motor encoder counts per turn, gear ratio "
+    f"{lay.DRIVE_RATIO}"
+)
+
+
+def unit_of(field_name: str) -> str:
+    """The unit of a layout field, ASCII (``N*m``, not a middle dot)."""
+    for suffix, unit in UNIT_OF_SUFFIX:
+        if field_name.endswith(suffix):
+            return unit
+    return "1"
+
+
+def field_scaling(f: lay.PdoField, description: str = "") -> Scaling:
+    """The scaling of one layout field."""
+    return Scaling(f.scale, unit_of(f.name), description or f"{unit_of(f.name)} per count")
+
+
+def controller_scaling() -> dict[tuple[int, int], Scaling]:
+    """(index, subindex) -> scaling of every scaled controller object."""
+    scaled: dict[tuple[int, int], Scaling] = {}
+    for layout in (lay.CONTROLLER_TPDO1, lay.CONTROLLER_TPDO2, lay.CONTROLLER_TPDO3, lay.CONTROLLER_TPDO4):
+        for f in layout.fields:
+            if f.scale:
+                scaled[f.index, f.subindex] = field_scaling(f)
+    for sub, f in enumerate(lay.TORQUE_RPDO.fields, start=1):
+        scaled[TARGET_TORQUE_OBJECT, sub] = field_scaling(f, PULLEY_TORQUE_TEXT)
+    for sub in (1, 2):
+        scaled[lay.OBJ_ASSISTANCE, sub] = Scaling(lay.PERMILLE, "1", "share of full assistance per count")
+    scaled[lay.OBJ_GAIT_PERIOD, 0] = Scaling(1e-3, "s", "ms")
+    return scaled
+
+
+def drive_scaling() -> dict[tuple[int, int], Scaling]:
+    """(index, subindex) -> scaling of every scaled drive object."""
+    scaled: dict[tuple[int, int], Scaling] = {}
+    for layout in (lay.DRIVE_A_TPDO, lay.DRIVE_A_TPDO2):
+        for f in layout.fields:
+            if f.scale:
+                text = PULLEY_TORQUE_TEXT if unit_of(f.name) == "N*m" else PULLEY_ANGLE_TEXT
+                scaled[f.index, f.subindex] = field_scaling(f, text + ("" if f.index != 0x606C else " per s"))
+    target = lay.TORQUE_RPDO.fields[0]
+    scaled[target.index, target.subindex] = field_scaling(target, PULLEY_TORQUE_TEXT)
+    scaled[0x6076, 0] = Scaling(1e-3, "N*m", "mN*m (motor side)")
+    return scaled
+
+
 def identity(product_code: int) -> Obj:
     """0x1018 identity object."""
     return record(
@@ -192,7 +287,7 @@ def heartbeat_objects(consumed_node: int) -> list[Obj]:
         record(
             0x1016,
             "Consumer heartbeat time",
-            [ro("Consumer heartbeat time", UNSIGNED32, f"0x{consumer:08X}")],
+            [rw("Consumer heartbeat time", UNSIGNED32, f"0x{consumer:08X}")],  # CiA 301: rw
             ARRAY,
         ),
         var(0x1017, rw("Producer heartbeat time", UNSIGNED16, lay.HEARTBEAT_PRODUCER_MS)),
@@ -220,11 +315,12 @@ def controller_objects() -> list[Obj]:
     objs = [
         var(0x1000, ro("Device type", UNSIGNED32, f"0x{DEVICE_TYPE_CONTROLLER:08X}")),
         var(0x1001, ro("Error register", UNSIGNED8, 0)),
-        var(0x1005, ro("COB-ID SYNC", UNSIGNED32, f"0x{SYNC_PRODUCER_BIT | lay.SYNC_COB_ID:08X}")),
-        var(0x1006, ro("Communication cycle period", UNSIGNED32, CYCLE_PERIOD_US)),
+        # CiA 301: 0x1005, 0x1006 and 0x1019 are rw (the master configures them).
+        var(0x1005, rw("COB-ID SYNC", UNSIGNED32, f"0x{SYNC_PRODUCER_BIT | lay.SYNC_COB_ID:08X}")),
+        var(0x1006, rw("Communication cycle period", UNSIGNED32, CYCLE_PERIOD_US)),
         *heartbeat_objects(lay.BRIDGE_NODE_ID),
         identity(PRODUCT_CODE_CONTROLLER),
-        var(0x1019, ro("Synchronous counter overflow value", UNSIGNED8, lay.SYNC_COUNTER_OVERFLOW)),
+        var(0x1019, rw("Synchronous counter overflow value", UNSIGNED8, lay.SYNC_COUNTER_OVERFLOW)),
     ]
     tpdos = (lay.CONTROLLER_TPDO1, lay.CONTROLLER_TPDO2, lay.CONTROLLER_TPDO3, lay.CONTROLLER_TPDO4)
     for layout in tpdos:
@@ -295,7 +391,7 @@ def drive_objects() -> list[Obj]:
         var(0x6064, ro("Position actual value", INTEGER32, 0, pdo=True)),
         var(0x606C, ro("Velocity actual value", INTEGER32, 0, pdo=True)),
         var(0x6071, Entry("Target torque", INTEGER16, "rw", "0", True)),
-        var(0x6076, ro("Motor rated torque (mN·m)", UNSIGNED32, lay.MOTOR_RATED_TORQUE_MNM)),
+        var(0x6076, ro("Motor rated torque (mN*m)", UNSIGNED32, lay.MOTOR_RATED_TORQUE_MNM)),
         var(0x6077, ro("Torque actual value", INTEGER16, 0, pdo=True)),
     ]
 
@@ -303,7 +399,7 @@ def drive_objects() -> list[Obj]:
 def bridge_objects() -> list[Obj]:
     """The bridge's dictionary: heartbeat producer, consumer of every node's, SDO client of the controller."""
     consumers = [
-        ro(f"Consumer heartbeat time {i}", UNSIGNED32, f"0x{(node << 16) | HEARTBEAT_CONSUMER_MS:08X}")
+        rw(f"Consumer heartbeat time {i}", UNSIGNED32, f"0x{(node << 16) | HEARTBEAT_CONSUMER_MS:08X}")
         for i, node in enumerate((lay.CONTROLLER_NODE_ID, lay.DRIVE_A_NODE_ID, lay.DRIVE_B_NODE_ID), start=1)
     ]
     sdo_client = [
@@ -343,97 +439,109 @@ BRIDGE_COMMENTS = (
 )
 
 
-def render(
-    file_name: str, product: str, product_code: int, objs: Sequence[Obj], comments: Sequence[str]
-) -> str:
-    """The EDS text of one node kind."""
-    n_rx = sum(1 for o in objs if 0x1400 <= o.index < 0x1600)
-    n_tx = sum(1 for o in objs if 0x1800 <= o.index < 0x1A00)
-    lines = [
-        "[FileInfo]",
-        f"FileName={file_name}",
-        "FileVersion=1",
-        "FileRevision=0",
-        "EDSVersion=4.0",
-        f"Description={product}",
-        "CreatedBy=tools/generate_eds.py",
-        "",
-        "[DeviceInfo]",
-        "VendorName=COWALK project (simulated device)",
-        f"VendorNumber=0x{VENDOR_ID:08X}",
-        f"ProductName={product}",
-        f"ProductNumber={product_code}",
-        f"RevisionNumber=0x{REVISION:08X}",
-        *(
-            f"BaudRate_{r}={int(r == lay.BITRATE_BIT_S // 1000)}"
-            for r in (10, 20, 50, 125, 250, 500, 800, 1000)
-        ),
-        "SimpleBootUpMaster=0",
-        "SimpleBootUpSlave=1",
-        "Granularity=0",
-        "DynamicChannelsSupported=0",
-        "GroupMessaging=0",
-        f"NrOfRXPDO={n_rx}",
-        f"NrOfTXPDO={n_tx}",
-        "LSS_Supported=0",
-        "",
-        "[DummyUsage]",
-        *(f"Dummy{i:04d}={int(i == lay.DUMMY_INTEGER16)}" for i in range(1, 8)),
-        "",
-        "[Comments]",
-        f"Lines={len(comments)}",
-        *(f"Line{i}={c}" for i, c in enumerate(comments, start=1)),
-        "",
-    ]
-    mandatory = [o for o in objs if o.index in (0x1000, 0x1001, 0x1018)]
-    manufacturer = [o for o in objs if 0x2000 <= o.index < 0x6000]
-    optional = [o for o in objs if o not in mandatory and o not in manufacturer]
-    for title, group in (
-        ("MandatoryObjects", mandatory),
-        ("OptionalObjects", optional),
-        ("ManufacturerObjects", manufacturer),
-    ):
-        lines += [f"[{title}]", f"SupportedObjects={len(group)}"]
-        lines += [f"{i}=0x{o.index:04X}" for i, o in enumerate(group, start=1)]
-        lines.append("")
-    for o in objs:
-        lines += render_object(o)
-    return "\n".join(lines)
+def file_info(file_name: str, product: str) -> dict[str, str]:
+    """CiA 306 [FileInfo], every key, dates and times from ``EDS_DATE`` (mm-dd-yyyy, hh:mmAM/PM)."""
+    date, time = EDS_DATE.strftime("%m-%d-%Y"), EDS_DATE.strftime("%I:%M%p")
+    return {
+        "FileName": file_name,
+        "FileVersion": str(FILE_VERSION),
+        "FileRevision": "0",
+        "EDSVersion": "4.0",
+        "Description": product,
+        "CreationTime": time,
+        "CreationDate": date,
+        "CreatedBy": MODIFIED_BY,
+        "ModificationTime": time,
+        "ModificationDate": date,
+        "ModifiedBy": MODIFIED_BY,
+    }
 
 
-def render_entry(section: str, entry: Entry) -> list[str]:
-    """One variable's section."""
-    lines = [
-        f"[{section}]",
-        f"ParameterName={entry.name}",
-        f"ObjectType=0x{VAR:X}",
-        f"DataType=0x{entry.data_type:04X}",
-        f"AccessType={entry.access}",
-        f"DefaultValue={entry.default}",
-        f"PDOMapping={int(entry.pdo_mapping)}",
-    ]
-    if entry.low is not None:
-        lines.append(f"LowLimit={entry.low}")
-    if entry.high is not None:
-        lines.append(f"HighLimit={entry.high}")
-    return [*lines, ""]
+def od_variable(index: int, subindex: int, entry: Entry, scaling: Scaling | None) -> ODVariable:
+    """One entry as a canopen variable (its default kept as written, e.g. ``$NODEID+0x180``)."""
+    variable = ODVariable(entry.name, index, subindex)
+    variable.data_type = entry.data_type
+    variable.access_type = entry.access
+    variable.default_raw = entry.default
+    variable.pdo_mappable = entry.pdo_mapping
+    variable.min, variable.max = entry.low, entry.high
+    if scaling is not None:
+        variable.factor, variable.unit, variable.description = (
+            scaling.factor,
+            scaling.unit,
+            scaling.description,
+        )
+    return variable
 
 
-def render_object(o: Obj) -> list[str]:
-    """One object's sections."""
+def od_object(o: Obj, scaled: dict[tuple[int, int], Scaling]) -> ODVariable | ODRecord | ODArray:
+    """One object as canopen's; a record or array gets its sub 0, the highest sub-index (CiA 301)."""
     if o.kind == VAR:
-        return render_entry(f"{o.index:04X}", o.entries[0])
-    lines = [
-        f"[{o.index:04X}]",
-        f"ParameterName={o.name}",
-        f"ObjectType=0x{o.kind:X}",
-        f"SubNumber={len(o.entries) + 1}",
-        "",
-    ]
-    lines += render_entry(f"{o.index:04X}sub0", ro("Highest sub-index supported", UNSIGNED8, len(o.entries)))
+        return od_variable(o.index, 0, o.entries[0], scaled.get((o.index, 0)))
+    group: ODRecord | ODArray = ODRecord(o.name, o.index) if o.kind == RECORD else ODArray(o.name, o.index)
+    group.add_member(
+        od_variable(o.index, 0, ro("Highest sub-index supported", UNSIGNED8, len(o.entries)), None)
+    )
     for sub, entry in enumerate(o.entries, start=1):
-        lines += render_entry(f"{o.index:04X}sub{sub:X}", entry)
-    return lines
+        group.add_member(od_variable(o.index, sub, entry, scaled.get((o.index, sub))))
+    return group
+
+
+def object_dictionary(
+    product: str,
+    product_code: int,
+    objs: Sequence[Obj],
+    comments: Sequence[str],
+    scaled: dict[tuple[int, int], Scaling],
+) -> ObjectDictionary:
+    """The canopen dictionary of one node kind, with its [DeviceInfo]."""
+    od = ObjectDictionary()
+    od.comments = "\n".join(comments)
+    info = od.device_information
+    info.vendor_name = "COWALK project (simulated device)"
+    info.vendor_number = VENDOR_ID
+    info.product_name = product
+    info.product_number = product_code
+    info.revision_number = REVISION
+    info.order_code = ORDER_CODE[product_code]
+    info.allowed_baudrates = {lay.BITRATE_BIT_S}
+    info.simple_boot_up_master = False
+    info.simple_boot_up_slave = True
+    info.granularity = 0
+    info.dynamic_channels_supported = False
+    info.group_messaging = False
+    info.nr_of_RXPDO = sum(1 for o in objs if 0x1400 <= o.index < 0x1600)
+    info.nr_of_TXPDO = sum(1 for o in objs if 0x1800 <= o.index < 0x1A00)
+    info.LSS_supported = False
+    # [DummyUsage] lists Dummy0001-0007 by name: the INTEGER16 dummy the drives' RPDO maps (CiA 301).
+    od.add_object(ODVariable(f"Dummy{lay.DUMMY_INTEGER16:04d}", lay.DUMMY_INTEGER16))
+    for o in objs:
+        od.add_object(od_object(o, scaled))
+    return od
+
+
+def render(
+    file_name: str,
+    product: str,
+    product_code: int,
+    objs: Sequence[Obj],
+    comments: Sequence[str],
+    scaled: dict[tuple[int, int], Scaling],
+) -> str:
+    """The EDS text of one node kind, written by canopen's exporter."""
+    od = object_dictionary(product, product_code, objs, comments, scaled)
+    # canopen takes [FileInfo] defaults from an imported file's; this dictionary was built, not imported.
+    setattr(od, "__edsFileInfo", {})  # the exporter reads the attribute by this literal name
+    out = io.StringIO()
+    with warnings.catch_warnings():
+        # The exporter computes a default date with datetime.utcnow() (deprecated in Python 3.12) before it
+        # sees that [FileInfo] gives every date already.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        # canopen.export_od(od, out, "eds") is this call without [FileInfo]: every CiA 306 key is given here.
+        export_eds(od, out, file_info=file_info(file_name, product))
+    text = out.getvalue()
+    text.encode("ascii")  # strict CiA 306 parsers read ASCII only: fail here, not in a customer's tool
+    return text
 
 
 def generated_files() -> dict[str, str]:
@@ -445,12 +553,18 @@ def generated_files() -> dict[str, str]:
             PRODUCT_CODE_CONTROLLER,
             controller_objects(),
             CONTROLLER_COMMENTS,
+            controller_scaling(),
         ),
         DRIVE_EDS: render(
-            DRIVE_EDS, "COWALK-Mobile 2 pulley drive", PRODUCT_CODE_DRIVE, drive_objects(), DRIVE_COMMENTS
+            DRIVE_EDS,
+            "COWALK-Mobile 2 pulley drive",
+            PRODUCT_CODE_DRIVE,
+            drive_objects(),
+            DRIVE_COMMENTS,
+            drive_scaling(),
         ),
         BRIDGE_EDS: render(
-            BRIDGE_EDS, "COWALK device bridge", PRODUCT_CODE_BRIDGE, bridge_objects(), BRIDGE_COMMENTS
+            BRIDGE_EDS, "COWALK device bridge", PRODUCT_CODE_BRIDGE, bridge_objects(), BRIDGE_COMMENTS, {}
         ),
     }
 

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import configparser
 import io
+import math
+import re
 import shutil
 from importlib import resources
 from pathlib import Path
 
 import canopen
 import pytest
-from canopen.objectdictionary import ObjectDictionary
+from canopen.objectdictionary import ObjectDictionary, ODVariable
 
 from cowalk import can_layout as lay
 from device_bridge.heartbeat import CONSUMED_NODES, HEARTBEAT_PERIOD_S, HEARTBEAT_TIMEOUT_S
@@ -132,3 +135,107 @@ def test_bridge_eds_consumes_every_nodes_heartbeat_as_the_bridge_does() -> None:
     assert (od[0x1280][1].default, od[0x1280][2].default, od[0x1280][3].default) == (0x601, 0x581, 1)
     # The bridge maps no PDO.
     assert not any(0x1400 <= index < 0x1C00 for index in od)
+
+
+EDS_NAMES = ("cowalk_controller.eds", "cowalk_drive.eds", "cowalk_bridge.eds")
+NODE_OF = {"cowalk_controller.eds": 1, "cowalk_drive.eds": 2, "cowalk_bridge.eds": 0x10}
+
+
+def eds_bytes(name: str) -> bytes:
+    return (resources.files("cowalk") / "data" / "eds" / name).read_bytes()
+
+
+def variable(od: ObjectDictionary, index: int, subindex: int) -> ODVariable:
+    obj = od[index]
+    return obj if isinstance(obj, ODVariable) else obj[subindex]
+
+
+def unit_by_hand(field_name: str) -> str:
+    """The unit of a telemetry-named field, written out (ASCII)."""
+    if field_name.endswith("_rad_s"):
+        return "rad/s"
+    if field_name.endswith("_rad"):
+        return "rad"
+    if field_name.endswith(("_nm", "_target_torque")):
+        return "N*m"
+    if field_name.endswith("_n"):
+        return "N"
+    if field_name.endswith("_s"):
+        return "s"
+    return "1"  # phase, assistance, amplitude: fractions
+
+
+@pytest.mark.parametrize("name", EDS_NAMES)
+def test_each_eds_file_is_pure_ascii_and_has_every_cia_306_file_info_key(name: str) -> None:
+    raw = eds_bytes(name)
+    assert all(b < 0x80 for b in raw)
+    parser = configparser.RawConfigParser()
+    parser.optionxform = str  # type: ignore[assignment,method-assign]
+    parser.read_string(raw.decode("ascii"))
+    info = dict(parser["FileInfo"])
+    for key in ("CreationTime", "CreationDate", "ModificationTime", "ModificationDate", "ModifiedBy"):
+        assert info[key], key
+    assert re.fullmatch(r"\d\d-\d\d-\d{4}", info["CreationDate"])
+    assert re.fullmatch(r"(0\d|1[0-2]):[0-5]\d(AM|PM)", info["CreationTime"])
+    assert info["FileName"] == name and info["EDSVersion"] == "4.0"
+    assert parser["DeviceInfo"]["OrderCode"]
+
+
+def test_the_generated_text_is_the_same_on_every_run() -> None:
+    assert GENERATOR.generated_files() == GENERATOR.generated_files()
+
+
+@pytest.mark.parametrize("name", EDS_NAMES)
+def test_cia_301_configurable_communication_objects_are_rw(name: str) -> None:
+    od = packaged_od(name, NODE_OF[name])
+    consumers = od[0x1016]
+    assert [consumers[i].access_type for i in range(1, int(consumers[0].default) + 1)] == ["rw"] * int(
+        consumers[0].default
+    )
+    if name == "cowalk_controller.eds":
+        assert [od[i].access_type for i in (0x1005, 0x1006, 0x1019)] == ["rw", "rw", "rw"]
+
+
+def test_a_position_and_a_torque_carry_their_scaling_derived_by_hand() -> None:
+    drive = packaged_od("cowalk_drive.eds", lay.DRIVE_A_NODE_ID)
+    controller = packaged_od("cowalk_controller.eds", lay.CONTROLLER_NODE_ID)
+    # 0x6064: one motor encoder count, 2^18 per motor turn, through the 102:1 gear, in rad at the pulley.
+    position = drive[0x6064]
+    assert position.factor == pytest.approx(2 * math.pi / (262144 * 102), rel=1e-12)
+    assert position.unit == "rad"
+    # 0x6077: per mille of the 306 mN*m rated motor torque (0x6076), times 102 at the pulley.
+    torque = drive[0x6077]
+    assert torque.factor == pytest.approx(0.306 / 1000 * 102, rel=1e-12)
+    assert torque.unit == "N*m"
+    assert drive[0x6071].factor == torque.factor and drive[0x6071].unit == "N*m"
+    assert drive[0x606C].unit == "rad/s"
+    assert drive[0x6076].factor == pytest.approx(1e-3) and drive[0x6076].unit == "N*m"
+    # The controller's joint angle and joint torque: 1e-4 rad and 0.01 N*m per count.
+    assert (controller[0x2100][1].factor, controller[0x2100][1].unit) == (pytest.approx(1e-4), "rad")
+    assert (controller[0x2101][2].factor, controller[0x2101][2].unit) == (pytest.approx(0.01), "N*m")
+    assert (controller[0x2103][1].factor, controller[0x2103][1].unit) == (pytest.approx(0.1), "N")
+    assert (controller[lay.OBJ_GAIT_PERIOD].factor, controller[lay.OBJ_GAIT_PERIOD].unit) == (
+        pytest.approx(1e-3),
+        "s",
+    )
+
+
+def test_every_scaled_layout_object_has_the_layouts_factor_and_its_unit_in_the_eds() -> None:
+    controller = packaged_od("cowalk_controller.eds", lay.CONTROLLER_NODE_ID)
+    drive = packaged_od("cowalk_drive.eds", lay.DRIVE_A_NODE_ID)
+    checked = 0
+    for layout in lay.BUS_PDOS:
+        for sub, f in enumerate(layout.fields, start=1):
+            if not f.scale:
+                continue
+            if layout is lay.TORQUE_RPDO:  # each drive's 0x6071 and the controller's 0x2106 sub 1/2
+                targets = [variable(drive, 0x6071, 0), variable(controller, 0x2106, sub)]
+            elif layout.producer == lay.CONTROLLER_NODE_ID:
+                targets = [variable(controller, f.index, f.subindex)]
+            else:
+                targets = [variable(drive, f.index, f.subindex)]
+            for target in targets:
+                assert target.factor == f.scale, (layout.name, f.name)
+                assert target.unit == unit_by_hand(f.name), (layout.name, f.name)
+                checked += 1
+    assert checked >= 25

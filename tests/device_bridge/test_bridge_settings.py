@@ -256,3 +256,13 @@ def test_settings_round_trip_against_a_local_node_serving_the_controller_eds(cha
 
     assert device.writes == [(0x2000, 1, struct.pack("<H", 600)), (0x2001, 0, struct.pack("<H", 1200))]
     assert (applied.assistance_right, applied.gait_period_s) == (0.6, 1.2)
+
+
+def test_the_settings_client_talks_to_the_controller_through_its_eds_dictionary(channel: str) -> None:
+    client = SettingsClient(lambda: can.Bus(interface="virtual", channel=channel))
+    od = client.object_dictionary
+
+    assert (od[0x2000][1].min, od[0x2000][1].max) == (0, 1000)  # assistance request, per mille
+    assert (od[0x2001].min, od[0x2001].max) == (900, 4000)  # gait period request, ms
+    assert (od[0x2010][3].factor, od[0x2010][3].unit) == (pytest.approx(1e-3), "s")  # applied period
+    assert od[0x1018][2].default == 1  # the controller's product code
