@@ -426,8 +426,8 @@ def bus_traffic() -> tuple[TrafficItem, ...]:
 def pdo_bits_in_cycle(cycle: int) -> int:
     """Worst-case bits of the SYNC and the PDOs the cyclic schedule sends in ``cycle`` (0-based).
 
-    Heartbeats (lowest priority, not tied to the cycle) and event-driven extra transmissions are left out:
-    what this gives must fit in the cycle so that no PDO arrives after the next SYNC.
+    Heartbeats and event-driven extra transmissions are left out: ``cycle_load`` counts everything a
+    cycle can carry.
     """
     bits = frame_bits_worst_case(1)
     return bits + sum(frame_bits_worst_case(p.dlc) for p in BUS_PDOS if p.is_due(cycle))

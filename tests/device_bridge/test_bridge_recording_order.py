@@ -30,8 +30,9 @@ from orthosis_sim import RealtimeRunner, SimulatedDevice
 LEGS = ("right", "left")
 COMPARED = [i for i, name in enumerate(SAMPLE_COLUMNS) if name != "receive_time_s"]
 READERS = {".blf": can.BLFReader, ".asc": can.ASCReader, ".log": can.CanutilsLogReader}
-BURST_CYCLES = 50
-"""Lock-step: the device runs this many cycles between two polls, so both handles hold a backlog."""
+BURST_CYCLES = 200
+"""Lock-step: the device runs this many cycles between two polls, so both handles hold a backlog longer
+than the decoder's 50-cycle skew limit (written one bus after the other it replayed to twice the samples)."""
 LOADED_RUN_S = 3.0
 BUSY_LOOP = "import time\nend = time.monotonic() + 60\nwhile time.monotonic() < end:\n    pass\n"
 """A busy loop that ends by itself after a minute even if the test could not end it."""
