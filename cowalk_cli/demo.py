@@ -98,7 +98,7 @@ class DemoStack:
         seed: seed of the simulated wearer.
         """
         self.host = host
-        self.settings = Settings(data_dir=data_dir)
+        self.settings = Settings(data_dir=data_dir, bind_host=host)
         self.seed = seed
         self._requested_port = port
         self._port: int | None = None

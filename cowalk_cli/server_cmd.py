@@ -6,6 +6,7 @@ import argparse
 import getpass
 import sys
 from pathlib import Path
+from typing import Any
 
 import uvicorn
 
@@ -41,15 +42,20 @@ def register_admin(parser: argparse.ArgumentParser) -> None:
     create.set_defaults(handler=run_admin_create)
 
 
-def _settings(data_dir: Path | None) -> Settings:
-    settings = Settings() if data_dir is None else Settings(data_dir=data_dir)
+def _settings(data_dir: Path | None, bind_host: str | None = None) -> Settings:
+    overrides: dict[str, Any] = {}
+    if data_dir is not None:
+        overrides["data_dir"] = data_dir
+    if bind_host is not None:
+        overrides["bind_host"] = bind_host
+    settings = Settings(**overrides)
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     return settings
 
 
 def run_serve(args: argparse.Namespace) -> int:
     """Serve the API with uvicorn until Ctrl-C."""
-    app = create_app(_settings(args.data_dir))
+    app = create_app(_settings(args.data_dir, args.host))
     uvicorn.run(app, host=args.host, port=args.port, log_level="info")
     return 0
 

@@ -14,6 +14,9 @@ services:
       - "127.0.0.1:8000:8000"
     volumes:
       - cowalk-data:/data
+    environment:
+      # The login cookie only over HTTPS: put a TLS proxy in front before opening the port to a network.
+      COWALK_COOKIE_SECURE: "true"
     restart: unless-stopped
 
   bridge-sim:

@@ -41,3 +41,9 @@ def test_the_image_builds_the_dashboard_from_its_lock_and_serves_it_from_the_def
     assert "RUN npm ci" in dockerfile and "RUN npm run build" in dockerfile
     assert "COPY --from=web /web/dist ./web/dist" in dockerfile  # /app/web/dist
     assert DEFAULT_WEB_DIR.relative_to(ROOT).as_posix() == "web/dist"  # the image keeps the same layout
+
+
+def test_the_compose_server_marks_the_session_cookie_secure() -> None:
+    compose = yaml.safe_load((DOCKER / "compose.yaml").read_text("utf-8"))
+    environment = compose["services"]["server"]["environment"]
+    assert str(environment["COWALK_COOKIE_SECURE"]).lower() == "true"

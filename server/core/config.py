@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import ipaddress
 from datetime import timedelta
 from pathlib import Path
+from urllib.parse import urlsplit
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 API_V1_PREFIX = "/api/v1"
 SESSION_COOKIE_NAME = "cowalk_session"
 DEVICE_TOKEN_HEADER = "X-Device-Token"
+MIB = 1024 * 1024
 DEFAULT_WEB_DIR = Path(__file__).resolve().parents[2] / "web" / "dist"
 """Where ``npm run build --prefix web`` puts the dashboard (the Docker image copies it to the same place)."""
 
@@ -23,10 +26,21 @@ class Settings(BaseSettings):
         database_url: SQLAlchemy URL; empty means ``sqlite:///<data_dir>/cowalk.db``. PostgreSQL:
             ``postgresql+psycopg://user:pass@host/db`` (needs the driver installed).
         token_lifetime_s: lifetime of a login session token, in s (default 12 h).
-        allowed_origins: browser origins allowed by CORS (empty: same origin only).
-        cookie_secure: mark the session cookie ``Secure`` (set True behind HTTPS).
-        login_max_failures: failed logins before an account is locked.
+        allowed_origins: browser origins (``scheme://host[:port]``) allowed besides the server's own: by
+            CORS, by the cross-site request check and by the WebSocket Origin check (empty: same origin
+            only). ``*`` is refused: it would let any site act with a therapist's cookie.
+        bind_host: the address the server listens on (``cowalk serve --host`` sets it); decides the
+            default of ``cookie_secure``.
+        cookie_secure: mark the session cookie ``Secure``; None (the default) means Secure unless
+            ``bind_host`` is a loopback address (behind a network the server must sit behind HTTPS).
+        login_max_failures: failed logins before an account (or an unknown name) is locked.
         login_lockout_s: how long a locked account stays locked, in s.
+        login_address_max_failures: failed logins from one client address within
+            ``login_address_window_s`` after which that address gets 429 for every name.
+        login_address_window_s: the sliding window of ``login_address_max_failures``, in s.
+        max_request_body_bytes: largest request body accepted (413 beyond it, checked before parsing).
+        header_timeout_s: a connection that has not sent a request's complete headers this long after it
+            opened (or after the request's first byte) is closed, in s.
         migrate_on_startup: upgrade the database to the newest schema when the app starts.
         web_dir: the built dashboard (``index.html`` and ``assets/``) served at ``/``.
         link_keepalive_s: how often the server pings each bridge, in s (sent to the bridge in ``welcome``).
@@ -41,9 +55,14 @@ class Settings(BaseSettings):
     database_url: str = ""
     token_lifetime_s: float = Field(default=12 * 3600.0, gt=0)
     allowed_origins: list[str] = Field(default_factory=list)
-    cookie_secure: bool = False
+    bind_host: str = "127.0.0.1"
+    cookie_secure: bool | None = None
     login_max_failures: int = Field(default=5, ge=1)
     login_lockout_s: float = Field(default=60.0, ge=0)
+    login_address_max_failures: int = Field(default=20, ge=1)
+    login_address_window_s: float = Field(default=300.0, gt=0)
+    max_request_body_bytes: int = Field(default=MIB, ge=1024)
+    header_timeout_s: float = Field(default=10.0, gt=0, le=600)
     migrate_on_startup: bool = True
     web_dir: Path = DEFAULT_WEB_DIR
     link_keepalive_s: float = Field(default=1.0, gt=0, le=60)
@@ -57,6 +76,31 @@ class Settings(BaseSettings):
                 f"link_keepalive_s ({self.link_keepalive_s:g} s): a link would be lost between two pings"
             )
         return self
+
+    @field_validator("allowed_origins")
+    @classmethod
+    def _origins_are_exact(cls, origins: list[str]) -> list[str]:
+        for origin in origins:
+            if origin.strip() == "*":
+                raise ValueError(
+                    "allowed_origins must not contain '*': with the login cookie that would let any web "
+                    "site act as a signed-in therapist; list the dashboard's origins, e.g. "
+                    "['https://ward.example']"
+                )
+            parts = urlsplit(origin)
+            if parts.scheme not in {"http", "https"} or not parts.netloc or parts.path or parts.query:
+                raise ValueError(
+                    f"allowed_origins entry {origin!r} is not an origin: expected scheme://host[:port], "
+                    "e.g. 'https://ward.example:8443', without a path or a trailing slash"
+                )
+        return origins
+
+    @property
+    def session_cookie_secure(self) -> bool:
+        """Whether the session cookie is ``Secure``: ``cookie_secure``, or True off loopback."""
+        if self.cookie_secure is not None:
+            return self.cookie_secure
+        return not is_loopback(self.bind_host)
 
     @property
     def resolved_database_url(self) -> str:
@@ -74,3 +118,13 @@ class Settings(BaseSettings):
     def login_lockout(self) -> timedelta:
         """``login_lockout_s`` as a timedelta."""
         return timedelta(seconds=self.login_lockout_s)
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (an address or ``localhost``) only reaches this machine."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:  # a host name: it may resolve to any interface
+        return False

@@ -34,7 +34,7 @@ def login(
         max_age=int(settings.token_lifetime_s),
         httponly=True,
         samesite="strict",
-        secure=settings.cookie_secure,
+        secure=settings.session_cookie_secure,
         path=API_V1_PREFIX,
     )
     user = accounts.authenticate(db, clock, token)
