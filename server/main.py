@@ -10,6 +10,8 @@ from fastapi import APIRouter, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from starlette.concurrency import run_in_threadpool
 
+from server.api.body_limit import RequestBodyLimit
+from server.api.csrf import CrossSiteRequestGuard
 from server.api.deps import CommandSinkFactory
 from server.api.errors import install_error_handlers
 from server.api.routes import (
@@ -121,6 +123,10 @@ def create_app(
         settings.data_dir / REPORTS_DIRNAME,
         session_factory=database.session_factory,
     )
+    # The last added runs first: CORS (so refusals carry its headers), then the body limit, then the
+    # cross-site check.
+    app.add_middleware(CrossSiteRequestGuard, allowed_origins=settings.allowed_origins)
+    app.add_middleware(RequestBodyLimit, max_body_bytes=settings.max_request_body_bytes)
     if settings.allowed_origins:
         app.add_middleware(
             CORSMiddleware,

@@ -9,11 +9,10 @@ Bearer`` (scripts) or the ``cowalk_session`` login cookie (browsers), as for the
 
 from __future__ import annotations
 
-from urllib.parse import urlsplit
-
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.requests import HTTPConnection
 
+from server.core import origins
 from server.core.clock import Clock
 from server.core.config import SESSION_COOKIE_NAME
 from server.db.models import TherapySession
@@ -26,11 +25,7 @@ def origin_allowed(connection: HTTPConnection, allowed_origins: list[str]) -> bo
     origin = connection.headers.get("origin")
     if origin is None:
         return True
-    if origin in allowed_origins or "*" in allowed_origins:
-        return True
-    parts = urlsplit(origin)
-    host = connection.headers.get("host", "")
-    return bool(parts.netloc) and parts.netloc.lower() == host.lower()
+    return origins.origin_allowed(origin, connection.headers.get("host", ""), allowed_origins)
 
 
 def login_token(connection: HTTPConnection) -> str | None:
