@@ -37,6 +37,7 @@ from server.schemas.patients import PatientCreate
 from server.services.accounts import create_demo_therapist
 from server.services.devices import register_device, rekey_device
 from server.services.patients import create_patient
+from server.serving import uvicorn_config
 
 DEMO_SERIAL = "SIM-0001"
 DEMO_DEVICE_NAME = "Simulated COWALK-Mobile 2"
@@ -130,7 +131,9 @@ class DemoStack:
         self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._socket.bind((self.host, self._requested_port))
         self._port = int(self._socket.getsockname()[1])
-        config = uvicorn.Config(app, ws="websockets-sansio", log_level="warning", lifespan="on")
+        config = uvicorn_config(
+            app, self.settings, ws="websockets-sansio", log_level="warning", lifespan="on"
+        )
         self._server = uvicorn.Server(config)
         self._server_thread = threading.Thread(
             target=self._server.run, kwargs={"sockets": [self._socket]}, name="demo-server", daemon=True

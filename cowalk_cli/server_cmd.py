@@ -15,6 +15,7 @@ from server.db.database import open_database
 from server.errors import ServerError
 from server.main import create_app
 from server.services.accounts import create_admin
+from server.serving import uvicorn_config
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8000
@@ -55,8 +56,9 @@ def _settings(data_dir: Path | None, bind_host: str | None = None) -> Settings:
 
 def run_serve(args: argparse.Namespace) -> int:
     """Serve the API with uvicorn until Ctrl-C."""
-    app = create_app(_settings(args.data_dir, args.host))
-    uvicorn.run(app, host=args.host, port=args.port, log_level="info")
+    settings = _settings(args.data_dir, args.host)
+    app = create_app(settings)
+    uvicorn.Server(uvicorn_config(app, settings, host=args.host, port=args.port, log_level="info")).run()
     return 0
 
 

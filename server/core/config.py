@@ -14,6 +14,8 @@ API_V1_PREFIX = "/api/v1"
 SESSION_COOKIE_NAME = "cowalk_session"
 DEVICE_TOKEN_HEADER = "X-Device-Token"
 MIB = 1024 * 1024
+HEADER_TIMEOUT_S = 10.0
+"""Default time a client has to send a request's complete headers, in s (``Settings.header_timeout_s``)."""
 DEFAULT_WEB_DIR = Path(__file__).resolve().parents[2] / "web" / "dist"
 """Where ``npm run build --prefix web`` puts the dashboard (the Docker image copies it to the same place)."""
 
@@ -62,7 +64,7 @@ class Settings(BaseSettings):
     login_address_max_failures: int = Field(default=20, ge=1)
     login_address_window_s: float = Field(default=300.0, gt=0)
     max_request_body_bytes: int = Field(default=MIB, ge=1024)
-    header_timeout_s: float = Field(default=10.0, gt=0, le=600)
+    header_timeout_s: float = Field(default=HEADER_TIMEOUT_S, gt=0, le=600)
     migrate_on_startup: bool = True
     web_dir: Path = DEFAULT_WEB_DIR
     link_keepalive_s: float = Field(default=1.0, gt=0, le=60)
