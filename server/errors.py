@@ -13,12 +13,28 @@ class NotAuthenticatedError(ServerError):
     """No valid credentials (missing, unknown, expired or revoked token; wrong password)."""
 
 
-class AccountLockedError(ServerError):
-    """Too many failed logins; the account is locked for ``retry_after_s`` seconds."""
+class TooManyLoginFailuresError(ServerError):
+    """Too many failed logins; the next try is refused for ``retry_after_s`` seconds (HTTP 429)."""
+
+    def __init__(self, message: str, retry_after_s: float) -> None:
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
+class AccountLockedError(TooManyLoginFailuresError):
+    """The name (an account or not: the answer is the same) is locked after repeated failed logins."""
 
     def __init__(self, username: str, retry_after_s: float) -> None:
-        super().__init__(f"account {username!r} is locked after repeated failed logins; retry later")
-        self.retry_after_s = retry_after_s
+        super().__init__(
+            f"account {username!r} is locked after repeated failed logins; retry later", retry_after_s
+        )
+
+
+class AddressThrottledError(TooManyLoginFailuresError):
+    """The client's address has failed too many logins recently, whatever the names."""
+
+    def __init__(self, retry_after_s: float) -> None:
+        super().__init__("too many failed logins from this address; wait before trying again", retry_after_s)
 
 
 class PermissionDeniedError(ServerError):

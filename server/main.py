@@ -12,7 +12,7 @@ from starlette.concurrency import run_in_threadpool
 
 from server.api.body_limit import RequestBodyLimit
 from server.api.csrf import CrossSiteRequestGuard
-from server.api.deps import CommandSinkFactory
+from server.api.deps import CommandSinkFactory, login_policy
 from server.api.errors import install_error_handlers
 from server.api.routes import (
     alarms,
@@ -38,6 +38,7 @@ from server.live.hub import TelemetryHub
 from server.recording.service import REPORTS_DIRNAME, RecordingService
 from server.recording.store import RECORDINGS_DIRNAME, LocalRecordingStore
 from server.schemas.common import ERROR_RESPONSES
+from server.services import accounts
 from server.services.commands import OutboxCommandSink
 from server.viewer3d.access import session_states
 from server.viewer3d.scene import Viewer3D
@@ -82,7 +83,8 @@ def create_app(
 
     Returns:
         The app; ``app.state`` holds ``settings``, ``engine``, ``session_factory``, ``clock``,
-        ``command_sink_factory``, ``hub`` (the ``TelemetryHub``), ``device_links`` (``LinkSupervisor``),
+        ``command_sink_factory``, ``hub`` (the ``TelemetryHub``), ``login_throttle`` (failed logins per
+        address and per unknown name), ``device_links`` (``LinkSupervisor``),
         ``recordings`` (``RecordingService``: session recordings and reports) and ``viewer3d``
         (``Viewer3D``: one Viser scene of the orthosis per session, started on first use).
     """
@@ -107,6 +109,7 @@ def create_app(
     app.state.clock = clock
     app.state.command_sink_factory = command_sink_factory
     app.state.hub = TelemetryHub()
+    app.state.login_throttle = accounts.new_login_throttle(login_policy(settings))
     factory = database.session_factory
     app.state.viewer3d = Viewer3D(app.state.hub, session_states=lambda ids: session_states(factory, ids))
     app.state.device_links = LinkSupervisor(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from datetime import timedelta
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -53,6 +54,26 @@ def get_settings(request: Request) -> Settings:
 SessionDep = Annotated[Session, Depends(get_db)]
 ClockDep = Annotated[Clock, Depends(get_clock)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+def login_policy(settings: Settings) -> accounts.LoginPolicy:
+    """Token lifetime, lockout and per-address throttling as ``settings`` give them."""
+    return accounts.LoginPolicy(
+        token_lifetime=settings.token_lifetime,
+        max_failures=settings.login_max_failures,
+        lockout=settings.login_lockout,
+        address_max_failures=settings.login_address_max_failures,
+        address_window=timedelta(seconds=settings.login_address_window_s),
+    )
+
+
+def get_login_attempt(request: Request) -> accounts.LoginAttempt:
+    """The login attempt's client address and the app's ``LoginThrottle``."""
+    address = request.client.host if request.client is not None else "unknown"
+    return accounts.LoginAttempt(request.app.state.login_throttle, address)
+
+
+LoginAttemptDep = Annotated[accounts.LoginAttempt, Depends(get_login_attempt)]
 
 
 def get_token(

@@ -11,20 +11,20 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from server.errors import (
-    AccountLockedError,
     BoundError,
     ConflictError,
     NotAuthenticatedError,
     NotFoundError,
     PermissionDeniedError,
     ServerError,
+    TooManyLoginFailuresError,
 )
 
 logger = logging.getLogger(__name__)
 
 _STATUS = (
     (NotAuthenticatedError, 401),
-    (AccountLockedError, 429),
+    (TooManyLoginFailuresError, 429),
     (PermissionDeniedError, 403),
     (NotFoundError, 404),
     (ConflictError, 409),
@@ -46,7 +46,7 @@ def _server_error(_request: Request, error: Exception) -> JSONResponse:
     for kind, status in _STATUS:
         if isinstance(error, kind):
             headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
-            if isinstance(error, AccountLockedError):
+            if isinstance(error, TooManyLoginFailuresError):
                 headers = {"Retry-After": str(max(1, round(error.retry_after_s)))}
             return JSONResponse({"detail": str(error)}, status_code=status, headers=headers)
     return _unexpected(_request, error)

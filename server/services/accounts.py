@@ -21,8 +21,15 @@ from server.core.security import (
 )
 from server.db.models import LoginToken, Role, User
 from server.db.repositories import LoginTokenRepository, UserRepository
-from server.errors import AccountLockedError, ConflictError, NotAuthenticatedError, NotFoundError
+from server.errors import (
+    AccountLockedError,
+    AddressThrottledError,
+    ConflictError,
+    NotAuthenticatedError,
+    NotFoundError,
+)
 from server.services import audit
+from server.services.login_throttle import LoginThrottle
 
 logger = logging.getLogger(__name__)
 
@@ -36,13 +43,41 @@ class LoginPolicy:
 
     Attributes:
         token_lifetime: lifetime of a login session.
-        max_failures: consecutive failed logins that lock the account.
+        max_failures: consecutive failed logins that lock the account (or a name without one).
         lockout: how long the account stays locked.
+        address_max_failures: failed logins from one client address within ``address_window`` after
+            which that address is refused for every name.
+        address_window: the sliding window of ``address_max_failures``.
     """
 
     token_lifetime: timedelta = timedelta(hours=12)
     max_failures: int = 5
     lockout: timedelta = timedelta(seconds=60)
+    address_max_failures: int = 20
+    address_window: timedelta = timedelta(minutes=5)
+
+
+def new_login_throttle(policy: LoginPolicy) -> LoginThrottle:
+    """The in-memory ``LoginThrottle`` that counts failures per address and per unknown name."""
+    return LoginThrottle(
+        address_max_failures=policy.address_max_failures,
+        address_window=policy.address_window,
+        name_max_failures=policy.max_failures,
+        name_lockout=policy.lockout,
+    )
+
+
+@dataclass(frozen=True)
+class LoginAttempt:
+    """Where a login attempt comes from, and the throttle that counts it.
+
+    Attributes:
+        throttle: the app's ``LoginThrottle`` (failures per address and per unknown name).
+        address: the client's address (``request.client.host``).
+    """
+
+    throttle: LoginThrottle
+    address: str
 
 
 def create_user(
@@ -127,15 +162,25 @@ def create_demo_therapist(db: Session, clock: Clock = utc_now) -> tuple[str, str
 
 
 def _fail(
-    db: Session, clock: Clock, user: User | None, username: str, outcome: str, policy: LoginPolicy
+    db: Session,
+    clock: Clock,
+    user: User | None,
+    username: str,
+    outcome: str,
+    policy: LoginPolicy,
+    attempt: LoginAttempt,
 ) -> None:
     now = clock()
+    if outcome in {"bad_password", "unknown_user"}:
+        attempt.throttle.record_address_failure(attempt.address, now)
     if user is not None and outcome == "bad_password":
         user.failed_login_count += 1
         if user.failed_login_count >= policy.max_failures:
             user.locked_until = now + policy.lockout
             user.failed_login_count = 0
             outcome = "bad_password_locked"
+    elif outcome == "unknown_user" and attempt.throttle.record_unknown_name_failure(username, now):
+        outcome = "unknown_user_locked"
     target = f"user:{user.id}" if user else f"username:{username}"
     audit.record(
         db,
@@ -145,35 +190,72 @@ def _fail(
         outcome=outcome,
         user=user,
         actor=None if user else username,
+        requested={"address": attempt.address},
     )
     db.commit()
-    logger.warning("failed login for %r: %s", username, outcome)
+    logger.warning("failed login for %r from %s: %s", username, attempt.address, outcome)
+
+
+def _refuse_if_locked(
+    db: Session, clock: Clock, user: User | None, username: str, policy: LoginPolicy, attempt: LoginAttempt
+) -> None:
+    """Refuse a throttled address, then a locked name, account or not alike (before any hashing)."""
+    now = clock()
+    address_wait_s = attempt.throttle.address_retry_after_s(attempt.address, now)
+    if address_wait_s is not None:
+        _fail(db, clock, user, username, "address_throttled", policy, attempt)
+        raise AddressThrottledError(address_wait_s)
+    if user is not None:
+        name_wait_s = (user.locked_until - now).total_seconds() if user.locked_until else None
+    else:
+        name_wait_s = attempt.throttle.unknown_name_retry_after_s(username, now)
+    if name_wait_s is not None and name_wait_s > 0:
+        _fail(db, clock, user, username, "locked", policy, attempt)
+        raise AccountLockedError(username, name_wait_s)
 
 
 def login(
-    db: Session, clock: Clock, policy: LoginPolicy, username: str, password: str
+    db: Session,
+    clock: Clock,
+    policy: LoginPolicy,
+    username: str,
+    password: str,
+    attempt: LoginAttempt | None = None,
 ) -> tuple[str, LoginToken]:
     """Checks a password and opens a login session.
+
+    A name without an account answers exactly as an account with a wrong password: the same 401, the
+    same lockout after ``policy.max_failures`` failures, and a password hash checked (against a dummy) so
+    it takes as long.
+
+    Args:
+        db: the database session.
+        clock: the UTC clock.
+        policy: token lifetime and lockout.
+        username: the name given.
+        password: the password given.
+        attempt: where the attempt comes from and the app's ``LoginThrottle`` (None: a private one, as
+            for a single CLI or test call).
 
     Returns:
         ``(token, row)``: the clear token (given to the client only) and its stored row.
 
     Raises:
-        AccountLockedError: too many recent failures.
+        AddressThrottledError: too many recent failures from this client address.
+        AccountLockedError: too many recent failures for this name.
         NotAuthenticatedError: wrong username or password, or a disabled account.
     """
+    attempt = attempt or LoginAttempt(new_login_throttle(policy), "local")
     user = UserRepository(db).by_username(username)
-    now = clock()
-    if user is not None and user.locked_until is not None and now < user.locked_until:
-        _fail(db, clock, user, username, "locked", policy)
-        raise AccountLockedError(username, (user.locked_until - now).total_seconds())
+    _refuse_if_locked(db, clock, user, username, policy, attempt)
     password_ok = verify_password(password, user.password_hash if user else DUMMY_PASSWORD_HASH)
     if user is None or not password_ok:
-        _fail(db, clock, user, username, "bad_password" if user else "unknown_user", policy)
+        _fail(db, clock, user, username, "bad_password" if user else "unknown_user", policy, attempt)
         raise NotAuthenticatedError("wrong username or password")
     if not user.is_active:
-        _fail(db, clock, user, username, "disabled", policy)
+        _fail(db, clock, user, username, "disabled", policy, attempt)
         raise NotAuthenticatedError("wrong username or password")
+    now = clock()
     user.failed_login_count = 0
     user.locked_until = None
     if password_needs_rehash(user.password_hash):

@@ -6,7 +6,15 @@ from typing import Any
 
 from fastapi import APIRouter, Response
 
-from server.api.deps import ClockDep, CurrentUser, SessionDep, SettingsDep, TokenDep
+from server.api.deps import (
+    ClockDep,
+    CurrentUser,
+    LoginAttemptDep,
+    SessionDep,
+    SettingsDep,
+    TokenDep,
+    login_policy,
+)
 from server.core.config import API_V1_PREFIX, SESSION_COOKIE_NAME
 from server.schemas.common import ErrorPublic
 from server.schemas.users import LoginRequest, TokenPublic, UserPublic
@@ -15,19 +23,28 @@ from server.services import accounts
 router = APIRouter(prefix="/auth", tags=["auth"])
 
 _LOGIN_RESPONSES: dict[int | str, dict[str, Any]] = {
-    429: {"model": ErrorPublic, "description": "Account locked after repeated failed logins"}
+    429: {
+        "model": ErrorPublic,
+        "description": "Name locked, or client address throttled, after repeated failed logins",
+    }
 }
 
 
 @router.post("/login", responses=_LOGIN_RESPONSES)
 def login(
-    body: LoginRequest, response: Response, db: SessionDep, clock: ClockDep, settings: SettingsDep
+    body: LoginRequest,
+    response: Response,
+    db: SessionDep,
+    clock: ClockDep,
+    settings: SettingsDep,
+    attempt: LoginAttemptDep,
 ) -> TokenPublic:
-    """Checks username and password; returns a session token and sets it as an HttpOnly cookie."""
-    policy = accounts.LoginPolicy(
-        settings.token_lifetime, settings.login_max_failures, settings.login_lockout
-    )
-    token, row = accounts.login(db, clock, policy, body.username, body.password)
+    """Checks username and password; returns a session token and sets it as an HttpOnly cookie.
+
+    Failures lock the name (whether or not it has an account) and, past a limit, the client's address.
+    """
+    policy = login_policy(settings)
+    token, row = accounts.login(db, clock, policy, body.username, body.password, attempt)
     response.set_cookie(
         SESSION_COOKIE_NAME,
         token,

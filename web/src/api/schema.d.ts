@@ -96,6 +96,8 @@ export interface paths {
         /**
          * Login
          * @description Checks username and password; returns a session token and sets it as an HttpOnly cookie.
+         *
+         *     Failures lock the name (whether or not it has an account) and, past a limit, the client's address.
          */
         post: operations["login_api_v1_auth_login_post"];
         delete?: never;
@@ -2096,7 +2098,7 @@ export interface operations {
                     "application/json": components["schemas"]["ValidationErrorPublic"];
                 };
             };
-            /** @description Account locked after repeated failed logins */
+            /** @description Name locked, or client address throttled, after repeated failed logins */
             429: {
                 headers: {
                     [name: string]: unknown;
