@@ -142,6 +142,8 @@ def create_admin(db: Session, username: str, password: str, clock: Clock = utc_n
 def create_demo_therapist(db: Session, clock: Clock = utc_now) -> tuple[str, str]:
     """Creates (or re-keys) the demo therapist with a fresh random password.
 
+    Re-keying ends every login session opened with an older password (as any password change does).
+
     Returns:
         ``(username, password)``; the password is shown once and stored only hashed.
     """
@@ -154,6 +156,7 @@ def create_demo_therapist(db: Session, clock: Clock = utc_now) -> tuple[str, str
         existing.is_active = True
         existing.failed_login_count = 0
         existing.locked_until = None
+        _revoke_all_tokens(db, existing, clock())
         audit.record(
             db, clock, action="user.password", target=f"user:{existing.id}", outcome="ok", actor="cli"
         )

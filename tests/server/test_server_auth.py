@@ -189,3 +189,18 @@ def test_the_cli_path_creates_an_admin_who_can_log_in(tmp_path: Path, clock: Fak
     with TestClient(create_app(settings, clock=clock)) as client:
         headers = login(client, "alice", "a long admin password")
         assert client.get(f"{API}/users/me", headers=headers).json()["role"] == "admin"
+
+
+def test_re_keying_the_demo_therapist_ends_the_logins_made_with_the_old_password(
+    app: FastAPI, client: TestClient
+) -> None:
+    with app.state.session_factory() as session:
+        username, old_password = accounts.create_demo_therapist(session)
+    old_headers = login(client, username, old_password)
+    assert client.get(f"{API}/users/me", headers=old_headers).status_code == 200
+    with app.state.session_factory() as session:
+        _, new_password = accounts.create_demo_therapist(session)
+    response = client.get(f"{API}/users/me", headers=old_headers)
+    assert response.status_code == 401
+    assert "revoked" in response.json()["detail"]
+    assert client.get(f"{API}/users/me", headers=login(client, username, new_password)).status_code == 200
