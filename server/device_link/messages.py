@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from cowalk.wire import MessageType
 from server.db.models import AlarmSeverity
 from server.device_link.errors import LinkProtocolError
+from server.schemas.common import IdentifierText
 
 ModelT = TypeVar("ModelT", bound=BaseModel)
 
@@ -68,7 +69,7 @@ class AlarmReport(_Message):
     state: Literal["raised", "cleared"]
     code: int = Field(ge=0, le=0xFFFF)
     node: int | None = Field(default=None, ge=0, le=127)
-    bus: str | None = Field(default=None, max_length=32)
+    bus: Annotated[str, IdentifierText] | None = Field(default=None, max_length=32)
     text: str | None = Field(default=None, max_length=512)
     severity: AlarmSeverity = AlarmSeverity.WARNING
 

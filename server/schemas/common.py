@@ -6,9 +6,11 @@ import unicodedata
 from datetime import datetime
 from typing import Annotated, Any
 
-from pydantic import AfterValidator, BaseModel, Field
+from pydantic import AfterValidator, BaseModel, BeforeValidator, Field
+from pydantic_core import PydanticCustomError
 
 from server.core.clock import as_utc
+from server.core.identifiers import identifier_problem
 
 MAX_ID = 2**31 - 1
 """Largest id accepted (a 32-bit INTEGER primary key on every backend)."""
@@ -22,6 +24,17 @@ def _printable(value: str) -> str:
     return value
 
 
+def _identifier(value: object) -> object:
+    """Before the length and pattern checks, so the refusal says which character and why."""
+    if isinstance(value, str) and (problem := identifier_problem(value)) is not None:
+        raise PydanticCustomError("invisible_character", problem)
+    return value
+
+
+IdentifierText = BeforeValidator(_identifier)
+"""Refuses invisible and control characters (``server.core.identifiers``) in a person-visible identifier."""
+
+
 def _strip_nonempty(value: str) -> str:
     if not value.strip():
         raise ValueError("must not be blank")
@@ -30,9 +43,8 @@ def _strip_nonempty(value: str) -> str:
 
 Text = Annotated[str, AfterValidator(_printable)]
 """Free text without control characters (PostgreSQL refuses NUL; terminals dislike the rest)."""
-Name = Annotated[
-    str, Field(min_length=1, max_length=128), AfterValidator(_printable), AfterValidator(_strip_nonempty)
-]
+Name = Annotated[str, Field(min_length=1, max_length=128), IdentifierText, AfterValidator(_strip_nonempty)]
+"""A name a person reads (a device's): no invisible or control characters, not blank."""
 UtcDatetime = Annotated[datetime, AfterValidator(as_utc)]
 """A datetime converted to UTC; naive values are taken as UTC."""
 Fraction = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]

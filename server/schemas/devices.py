@@ -8,14 +8,14 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.db.models import CommandKind, CommandState
-from server.schemas.common import Name
+from server.schemas.common import IdentifierText, Name
 
 
 class DeviceCreate(BaseModel):
     """A new bridge registration (admin only)."""
 
     name: Name
-    serial: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
+    serial: Annotated[str, IdentifierText, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
 
 
 class DevicePublic(BaseModel):

@@ -8,8 +8,9 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.db.models import Role
+from server.schemas.common import IdentifierText
 
-Username = Annotated[str, Field(min_length=3, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
+Username = Annotated[str, IdentifierText, Field(min_length=3, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
 NewPassword = Annotated[str, Field(min_length=12, max_length=256)]
 
 
@@ -51,7 +52,7 @@ class UsersPublic(BaseModel):
 class LoginRequest(BaseModel):
     """Username and password."""
 
-    username: Annotated[str, Field(min_length=1, max_length=64)]
+    username: Annotated[str, IdentifierText, Field(min_length=1, max_length=64)]
     password: Annotated[str, Field(min_length=1, max_length=1024)]
 
 

@@ -11,6 +11,7 @@ from sqlalchemy import update
 from sqlalchemy.orm import Session
 
 from server.core.clock import Clock, utc_now
+from server.core.identifiers import check_identifier
 from server.core.security import (
     DUMMY_PASSWORD_HASH,
     hash_password,
@@ -98,8 +99,9 @@ def create_user(
 
     Raises:
         ConflictError: the username is taken.
-        ValueError: the password is too short.
+        ValueError: the password is too short, or the username holds invisible or control characters.
     """
+    check_identifier(username, "username")
     if len(password) < MIN_PASSWORD_LENGTH:
         raise ValueError(f"password must have at least {MIN_PASSWORD_LENGTH} characters, got {len(password)}")
     users = UserRepository(db)
