@@ -16,7 +16,7 @@ class DeviceAlarmCreate(BaseModel):
 
     code: Annotated[int, Field(ge=0, le=0xFFFF, description="EMCY error code (CiA 301).")]
     node: Annotated[int, Field(ge=0, le=127, description="CANopen node id.")] | None = None
-    bus: Annotated[Text, IdentifierText, Field(max_length=32)] | None = None
+    bus: Annotated[Text, Field(max_length=32), IdentifierText] | None = None
     text: Annotated[Text, Field(max_length=512)] | None = Field(
         default=None, description="Plain-language text; absent: the known text for the code."
     )

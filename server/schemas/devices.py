@@ -15,7 +15,7 @@ class DeviceCreate(BaseModel):
     """A new bridge registration (admin only)."""
 
     name: Name
-    serial: Annotated[str, IdentifierText, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
+    serial: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$"), IdentifierText]
 
 
 class DevicePublic(BaseModel):

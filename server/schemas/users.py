@@ -10,7 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from server.db.models import Role
 from server.schemas.common import IdentifierText
 
-Username = Annotated[str, IdentifierText, Field(min_length=3, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
+Username = Annotated[str, Field(min_length=3, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$"), IdentifierText]
 NewPassword = Annotated[str, Field(min_length=12, max_length=256)]
 
 
@@ -52,7 +52,7 @@ class UsersPublic(BaseModel):
 class LoginRequest(BaseModel):
     """Username and password."""
 
-    username: Annotated[str, IdentifierText, Field(min_length=1, max_length=64)]
+    username: Annotated[str, Field(min_length=1, max_length=64), IdentifierText]
     password: Annotated[str, Field(min_length=1, max_length=1024)]
 
 
