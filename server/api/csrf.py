@@ -75,9 +75,11 @@ class CrossSiteRequestGuard:
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         """Refuse a cross-site state-changing HTTP request before the app sees it."""
         if scope["type"] == "http" and scope["method"] in STATE_CHANGING_METHODS:
-            reason = refusal(Headers(scope=scope), self.allowed_origins)
+            headers = Headers(scope=scope)
+            reason = refusal(headers, self.allowed_origins)
             if reason is not None:
-                logger.warning("%s %s: %s", scope["method"], scope["path"], reason)
+                credentials = "with the session cookie" if _has_session_cookie(headers) else "without cookie"
+                logger.warning("%s %s %s: %s", scope["method"], scope["path"], credentials, reason)
                 await JSONResponse({"detail": reason}, status_code=403)(scope, receive, send)
                 return
         await self.app(scope, receive, send)

@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
 import httpx
+import uvicorn
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
+from server.core.config import Settings
 from server.core.security import hash_password, new_token, token_sha256
 from server.db.models import LoginToken, Role, User
+from server.serving import uvicorn_config
 
 API = "/api/v1"
 PASSWORD = "correct horse battery"
@@ -108,3 +116,32 @@ def token_headers(app: FastAPI, clock: FakeClock, username: str) -> Headers:
         )
         session.commit()
     return {"Authorization": f"Bearer {token}"}
+
+
+SERVER_START_TIMEOUT_S = 20.0
+SERVER_STOP_TIMEOUT_S = 10.0
+
+
+@contextmanager
+def served(app: FastAPI, settings: Settings) -> Iterator[int]:
+    """``app`` served by uvicorn as ``cowalk serve`` configures it, on 127.0.0.1 (an ephemeral port).
+
+    Yields:
+        The port; the server is stopped and its thread joined on exit.
+    """
+    listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    listener.bind(("127.0.0.1", 0))
+    server = uvicorn.Server(uvicorn_config(app, settings, log_level="warning", lifespan="on"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [listener]}, daemon=True)
+    thread.start()
+    try:
+        deadline = time.monotonic() + SERVER_START_TIMEOUT_S
+        while not server.started:
+            assert thread.is_alive() and time.monotonic() < deadline, "the server did not start"
+            time.sleep(0.02)
+        yield int(listener.getsockname()[1])
+    finally:
+        server.should_exit = True
+        thread.join(timeout=SERVER_STOP_TIMEOUT_S)
+        listener.close()
+    assert not thread.is_alive(), "the server did not stop"

@@ -7,44 +7,26 @@ from __future__ import annotations
 
 import select
 import socket
-import threading
 import time
 from collections.abc import Iterator
 
 import pytest
-import uvicorn
 
 from server.core.config import MIB, Settings
 from server.main import create_app
-from server.serving import uvicorn_config
+from tests.server.server_helpers import served
 
 HEADER_TIMEOUT_S = 0.5
 """Short, so the test is quick; the default is 10 s."""
 CLOSE_BOUND_S = HEADER_TIMEOUT_S + 2.0
 """A liveness bound on seeing the close (the timer's slack on a busy machine), not a speed assertion."""
-START_TIMEOUT_S = 20.0
 
 
 @pytest.fixture
 def server_port(settings: Settings) -> Iterator[int]:
     settings = settings.model_copy(update={"header_timeout_s": HEADER_TIMEOUT_S})
-    app = create_app(settings)
-    listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    listener.bind(("127.0.0.1", 0))
-    server = uvicorn.Server(uvicorn_config(app, settings, log_level="warning", lifespan="on"))
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [listener]}, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while not server.started:
-        assert thread.is_alive() and time.monotonic() < deadline, "the server did not start"
-        time.sleep(0.02)
-    try:
-        yield int(listener.getsockname()[1])
-    finally:
-        server.should_exit = True
-        thread.join(timeout=10.0)
-        listener.close()
-        assert not thread.is_alive()
+    with served(create_app(settings), settings) as port:
+        yield port
 
 
 def _connect(port: int) -> socket.socket:
