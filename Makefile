@@ -10,10 +10,11 @@ WEB := web
 WEB_SOURCES := $(shell find $(WEB)/src -type f -not -name '*.test.ts' 2>/dev/null) $(WEB)/index.html \
 	$(WEB)/vite.config.ts $(WEB)/tsconfig.json $(WEB)/package-lock.json
 CHROMIUM := /usr/bin/chromium
+SBOM := out/sbom
 # apt-get needs root: as root it runs directly, otherwise through sudo.
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup browser demo test lint typecheck format unit web-check bench clean
+.PHONY: setup browser demo test lint typecheck format unit web-check sbom bench clean
 
 ## setup: install uv, every Python dependency from the lock, the Node packages, and build the dashboard (idempotent)
 setup: $(MCAP_CHECK)/node_modules/.package-lock.json $(WEB)/dist/index.html
@@ -41,7 +42,19 @@ demo: setup
 	$(RUN) cowalk demo
 
 ## test: the whole suite: lint, types, architecture contracts, the dashboard's checks, unit, property and browser tests
-test: setup browser lint typecheck web-check unit
+test: setup browser lint typecheck web-check sbom unit
+
+## sbom: CycloneDX 1.5 bills of materials from the locks: $(SBOM)/python.cdx.json (uv.lock), $(SBOM)/web.cdx.json
+sbom: $(SBOM)/python.cdx.json $(SBOM)/web.cdx.json
+
+$(SBOM)/python.cdx.json: uv.lock pyproject.toml
+	@mkdir -p $(SBOM)
+	$(UV) export --locked --all-groups --format cyclonedx1.5 --quiet -o $@
+
+# --package-lock-only: from web/package-lock.json alone, whatever node_modules holds.
+$(SBOM)/web.cdx.json: $(WEB)/package-lock.json $(WEB)/package.json
+	@mkdir -p $(SBOM)
+	npm sbom --prefix $(WEB) --sbom-format cyclonedx --package-lock-only > $@.tmp && mv $@.tmp $@
 
 lint:
 	$(RUN) ruff check .
