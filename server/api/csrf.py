@@ -20,11 +20,13 @@ from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from server.core import origins
-from server.core.config import SESSION_COOKIE_NAME
+from server.core.config import API_V1_PREFIX, SESSION_COOKIE_NAME
 
 logger = logging.getLogger(__name__)
 
 STATE_CHANGING_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+LOGIN_PATH = f"{API_V1_PREFIX}/auth/login"
+"""It checks a password, not the cookie: a stale cookie on it needs no Origin (a foreign one is refused)."""
 
 
 def _has_session_cookie(headers: Headers) -> bool:
@@ -36,10 +38,11 @@ def _has_bearer(headers: Headers) -> bool:
     return scheme.lower() == "bearer" and bool(credentials.strip())
 
 
-def refusal(headers: Headers, allowed_origins: list[str]) -> str | None:
-    """Why a state-changing request with these headers is refused as cross-site, or None to let it through.
+def refusal(path: str, headers: Headers, allowed_origins: list[str]) -> str | None:
+    """Why a state-changing request is refused as cross-site, or None to let it through.
 
     Args:
+        path: the request's path (the login is not authenticated by the cookie it may carry).
         headers: the request's headers.
         allowed_origins: ``Settings.allowed_origins``.
     """
@@ -50,7 +53,7 @@ def refusal(headers: Headers, allowed_origins: list[str]) -> str | None:
         origin = origins.referer_origin(referer)
     host = headers.get("host", "")
     if origin is None:
-        if _has_session_cookie(headers):
+        if _has_session_cookie(headers) and path != LOGIN_PATH:
             return "cross-site request refused: a request signed in by cookie must send Origin or Referer"
         return None
     if origins.origin_allowed(origin, host, allowed_origins):
@@ -76,7 +79,7 @@ class CrossSiteRequestGuard:
         """Refuse a cross-site state-changing HTTP request before the app sees it."""
         if scope["type"] == "http" and scope["method"] in STATE_CHANGING_METHODS:
             headers = Headers(scope=scope)
-            reason = refusal(headers, self.allowed_origins)
+            reason = refusal(scope["path"], headers, self.allowed_origins)
             if reason is not None:
                 credentials = "with the session cookie" if _has_session_cookie(headers) else "without cookie"
                 logger.warning("%s %s %s: %s", scope["method"], scope["path"], credentials, reason)

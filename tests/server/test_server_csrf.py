@@ -127,3 +127,12 @@ def test_a_configured_allowed_origin_passes(
         response = other.post(f"{API}/sessions/{running_session_id}/stop", headers={"Origin": allowed})
         assert response.status_code == 200
         assert response.json()["state"] == "STOPPED"
+
+
+def test_a_login_carrying_a_stale_cookie_needs_no_origin_since_it_is_not_authenticated_by_it(
+    client: TestClient, admin_headers: Headers
+) -> None:
+    _use_cookie(client, admin_headers)
+    body = {"username": "admin", "password": "correct horse battery"}
+    assert client.post(f"{API}/auth/login", json=body).status_code == 200
+    assert client.post(f"{API}/auth/login", json=body, headers={"Origin": OTHER_PORT}).status_code == 403
