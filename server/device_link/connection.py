@@ -19,7 +19,7 @@ import time
 from collections.abc import Coroutine
 from typing import Any
 
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
@@ -251,6 +251,10 @@ class DeviceLink:
             raise LinkProtocolError(f"a bridge does not send {message.type!r} messages")  # type: ignore[attr-defined]
 
     async def _on_alarm(self, report: AlarmReport) -> None:
+        try:
+            store.alarm_data(report)  # the stored alarm's own checks (no invisible characters in the bus)
+        except ValidationError as error:
+            raise LinkProtocolError(f"bad 'alarm' message: {error.errors()[0]['msg']}") from error
         event: dict[str, Any] = {"type": "alarm", **report.model_dump(mode="json", exclude={"type"})}
         if report.state == "raised":
             event["alarm_id"] = await run_in_threadpool(

@@ -93,7 +93,7 @@ def store_alarm(factory: SessionFactory, clock: Clock, device_id: int, report: A
         device = db.get(Device, device_id)
         if device is None:
             raise NotFoundError("device", device_id)
-        return alarms.report_device_alarm(db, clock, device, _alarm_data(report)).id
+        return alarms.report_device_alarm(db, clock, device, alarm_data(report)).id
 
 
 @dataclass(frozen=True)
@@ -110,11 +110,11 @@ def clear_alarm(factory: SessionFactory, clock: Clock, device_id: int, report: A
         device = db.get(Device, device_id)
         if device is None:
             raise NotFoundError("device", device_id)
-        cleared = alarms.clear_device_alarm(db, clock, device, _alarm_data(report))
+        cleared = alarms.clear_device_alarm(db, clock, device, alarm_data(report))
         return ClearedRef(tuple(alarm.id for alarm in cleared.alarms), cleared.matched)
 
 
-def _alarm_data(report: AlarmReport) -> DeviceAlarmCreate:
+def alarm_data(report: AlarmReport) -> DeviceAlarmCreate:
     return DeviceAlarmCreate(
         code=report.code,
         node=report.node,
