@@ -270,9 +270,10 @@ def _not_applied(
 
 def _revert_requested(session: TherapySession, change: SettingChange) -> None:
     """A change that never took: the session's request is what the device applies (or what it was)."""
-    session.requested_assistance_left = session.applied_assistance_left or change.old_assistance_left
-    session.requested_assistance_right = session.applied_assistance_right or change.old_assistance_right
-    session.requested_gait_period_s = session.applied_gait_period_s or change.old_gait_period_s
+    left, right = session.applied_assistance_left, session.applied_assistance_right
+    session.requested_assistance_left = _either(left, change.old_assistance_left)
+    session.requested_assistance_right = _either(right, change.old_assistance_right)
+    session.requested_gait_period_s = _either(session.applied_gait_period_s, change.old_gait_period_s)
 
 
 def _retry_stop(
@@ -444,10 +445,8 @@ def _state_from_activity(session: TherapySession, report: DeviceState) -> None:
 def _check_unrequested(
     db: Session, clock: Clock, session: TherapySession, applied: AppliedValues
 ) -> list[Event]:
-    pending_settings = any(
-        c.setting_change_id is not None and c.session_id == session.id
-        for c in pending_of_device(db, session.device_id)
-    )
+    changes = SettingChangeRepository(db).for_session(session.id)
+    pending_settings = bool(changes) and changes[-1].state is SettingChangeState.PENDING
     expected = (
         session.applied_assistance_left
         if session.applied_assistance_left is not None
@@ -463,6 +462,9 @@ def _check_unrequested(
     _set_session_applied(session, applied, clock())
     if pending_settings or all(math.isclose(a, b, abs_tol=0.02) for a, b in zip(expected, got, strict=True)):
         return []
+    # Nothing asked for this: the session's request is what the device does (the next step starts here).
+    session.requested_assistance_left, session.requested_assistance_right = got[0], got[1]
+    session.requested_gait_period_s = got[2]
     text = (
         "The device runs settings nobody requested: assistance left "
         f"{got[0] * 100:.0f} %, right {got[1] * 100:.0f} %, gait period {got[2]:.2f} s "

@@ -163,8 +163,11 @@ def targets_of(session: TherapySession, patient: Patient) -> SettingTargets:
 def applied_targets_of(session: TherapySession, patient: Patient) -> SettingTargets:
     """What the device reports it applies, in API units; the request where nothing was read back yet.
 
-    Step limits are checked from here (DESIGN §9): a request that expired never moved the device, so the
-    next one is a step from where the device is, not from where it was asked to go.
+    Step limits (DESIGN §9) hold from here as well as from the session's request: a request that failed or
+    expired never moved the device, and it puts the session's request back to what the device applies
+    (``command_outcomes``), so the next one is a step from where the device is. While a change is still in
+    flight the device is on its way to the request (a read-back then is mid-ramp), so only the request
+    counts.
     """
     left = session.applied_assistance_left
     right = session.applied_assistance_right
@@ -176,6 +179,11 @@ def applied_targets_of(session: TherapySession, patient: Patient) -> SettingTarg
             patient.stride_length_m, period if period is not None else session.requested_gait_period_s
         ),
     )
+
+
+def _change_in_flight(db: Session, session: TherapySession) -> bool:
+    changes = SettingChangeRepository(db).for_session(session.id)
+    return bool(changes) and changes[-1].state is SettingChangeState.PENDING
 
 
 def _require_controller(session: TherapySession, actor: User) -> None:
@@ -208,8 +216,10 @@ def request_settings(
             "or halted"
         )
     _require_controller(session, actor)
-    old = applied_targets_of(session, patient)
+    old = targets_of(session, patient)
     check_settings(patient, requested, old)
+    if not _change_in_flight(db, session):
+        check_step(applied_targets_of(session, patient), requested)
     change = SettingChange(
         session_id=session.id,
         requested_by_id=actor.id,

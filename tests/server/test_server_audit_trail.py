@@ -67,7 +67,14 @@ def test_admins_filter_and_page_the_trail(
     by_session = client.get(
         f"{API}/audit", params={"session_id": running_session_id}, headers=admin_headers
     ).json()
-    assert [row["action"] for row in by_session["data"]] == ["session.start", "session.create"]
+    # Newest first: created, START asked for, then the device's answer: its read-back of the initial
+    # settings, and that it walks.
+    assert [row["action"] for row in by_session["data"]] == [
+        "session.start_applied",
+        "session.settings_applied",
+        "session.start",
+        "session.create",
+    ]
     since = client.get(f"{API}/audit", params={"since": "2026-03-01T09:30:00Z"}, headers=admin_headers).json()
     assert [row["action"] for row in since["data"]] == ["auth.login"]
     local = client.get(

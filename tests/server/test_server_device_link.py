@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
-from sqlalchemy import select
+from sqlalchemy import event, select
+from sqlalchemy.exc import OperationalError
 from starlette.testclient import WebSocketTestSession
 from starlette.websockets import WebSocketDisconnect
 
@@ -588,3 +589,36 @@ def test_a_binary_frame_before_hello_is_refused_with_a_policy_close(
         with pytest.raises(WebSocketDisconnect) as closed:
             ws.receive_json()
     assert closed.value.code == 1008
+
+
+def test_stop_reaches_the_device_when_nothing_can_be_written(
+    client: TestClient,
+    device: DeviceHandle,
+    app: FastAPI,
+    therapist_headers: Headers,
+    running_session_id: int,
+) -> None:
+    with _link(client, device) as ws:
+        _hello(ws)
+        _report(ws, session_id=running_session_id)
+        _round_trip(ws)
+        # From now on SQLite refuses every write (as on a full disk): reads still work.
+        engine = app.state.engine
+
+        @event.listens_for(engine, "connect")
+        def _read_only(dbapi_connection: Any, _record: Any) -> None:
+            dbapi_connection.execute("PRAGMA query_only = ON")
+
+        engine.dispose()
+        with engine.begin() as connection, pytest.raises(OperationalError, match="readonly"):
+            connection.exec_driver_sql("UPDATE users SET failed_login_count = 0")
+        response = client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers)
+        assert response.status_code == 503, response.text
+        assert "STOP was sent to the device" in response.json()["detail"]
+        stop = _receive(ws, "command")
+        assert (stop["kind"], stop["session_id"], stop["ttl_s"]) == ("stop", running_session_id, None)
+        event.remove(engine, "connect", _read_only)
+        engine.dispose()
+    # Writable again: the STOP pressed again is recorded and the session is STOPPED.
+    again = client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers)
+    assert (again.status_code, again.json()["state"]) == (200, "STOPPED")

@@ -272,7 +272,8 @@ def test_a_revoked_device_gets_no_new_sessions(
     assert client.post(f"{API}/devices/{device.id}/revoke", headers=admin_headers).status_code == 200
     body = {"patient_id": patient_id, "device_id": device.id}
     assert client.post(f"{API}/sessions", json=body, headers=therapist_headers).status_code == 409
-    assert client.get(f"{API}/devices/commands", headers=device.headers).status_code == 401
+    alarm = {"code": 0x4210, "text": "drive hot"}
+    assert client.post(f"{API}/devices/alarms", json=alarm, headers=device.headers).status_code == 401
 
 
 def test_session_times_are_utc(
