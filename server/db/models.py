@@ -221,12 +221,34 @@ class DeviceCommand(Base):
     acked_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
 
 
-class Alarm(Base):
-    """An alarm raised by the device (EMCY) or the server; never deleted, acknowledged once.
+class AlarmState(enum.StrEnum):
+    """Where an alarm condition is on its way raised → cleared by its source → acknowledged by a person.
 
-    ``cleared_at`` is when the condition was reported gone (NULL: still active): by the device for its
-    alarms, by the server when the device link came back for its link-silent alarm; an acknowledgement and
-    a clear are independent.
+    A condition is latched (open) until it is both cleared and acknowledged, in either order.
+    """
+
+    ACTIVE = "active"
+    """Raised, not cleared, not acknowledged."""
+    ACKNOWLEDGED = "acknowledged"
+    """Raised and acknowledged: still on, latched until its source clears it."""
+    CLEARED = "cleared"
+    """Its source reports it gone; latched until a person acknowledges it."""
+    CLOSED = "closed"
+    """Cleared and acknowledged: done; a recurrence opens a new condition."""
+
+
+SEVERITY_RANK = {AlarmSeverity.INFO: 0, AlarmSeverity.WARNING: 1, AlarmSeverity.CRITICAL: 2}
+"""Severities from least to most urgent (a condition keeps the worst it was raised with)."""
+
+
+class Alarm(Base):
+    """An alarm condition raised by the device (EMCY, heartbeat) or the server; never deleted.
+
+    One row per condition, keyed by source, device, session, node, bus and code (DESIGN §9): while the
+    condition is open (not both cleared and acknowledged) a recurrence increments ``count``, moves
+    ``last_seen_at`` and adds an ``AlarmEpisode``; after it is closed a recurrence opens a new row.
+    ``raised_at`` is when the condition was first raised, ``cleared_at`` when its source last reported it
+    gone (NULL: raised now), ``severity`` the worst it was raised with.
     """
 
     __tablename__ = "alarms"
@@ -245,6 +267,28 @@ class Alarm(Base):
     raised_at: Mapped[datetime] = mapped_column(UtcDateTime)
     acknowledged_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), default=None)
     acknowledged_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+    cleared_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
+    count: Mapped[int] = mapped_column(Integer, default=1)
+    """Episodes (raised, then cleared or not) of the condition so far."""
+    last_seen_at: Mapped[datetime] = mapped_column(UtcDateTime)
+    """When the condition was last raised or reported on (UTC)."""
+
+    @property
+    def state(self) -> AlarmState:
+        """Where the condition is: active, acknowledged (still raised), cleared (to acknowledge), closed."""
+        if self.cleared_at is None:
+            return AlarmState.ACTIVE if self.acknowledged_at is None else AlarmState.ACKNOWLEDGED
+        return AlarmState.CLEARED if self.acknowledged_at is None else AlarmState.CLOSED
+
+
+class AlarmEpisode(Base):
+    """One raise of an alarm condition and, once its source reports it gone, its clear."""
+
+    __tablename__ = "alarm_episodes"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    alarm_id: Mapped[int] = mapped_column(ForeignKey("alarms.id"), index=True)
+    raised_at: Mapped[datetime] = mapped_column(UtcDateTime)
     cleared_at: Mapped[datetime | None] = mapped_column(UtcDateTime, default=None)
 
 

@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import datetime
 from typing import Any, ClassVar, Generic, TypeVar
 
-from sqlalchemy import ColumnElement, func, select
+from sqlalchemy import ColumnElement, and_, case, func, not_, select, update
 from sqlalchemy.orm import Session
 
 from server.db.models import (
     Alarm,
+    AlarmEpisode,
+    AlarmSeverity,
     AlarmSource,
     AuditEntry,
     Base,
@@ -150,10 +153,63 @@ class DeviceCommandRepository(Repository[DeviceCommand]):
         ).all()
 
 
+def _equals(column: Any, value: object) -> ColumnElement[bool]:
+    """``column = value``, or ``column IS NULL`` for None (SQL's ``=`` never matches NULL)."""
+    result: ColumnElement[bool] = column.is_(None) if value is None else column == value
+    return result
+
+
+ALARM_IS_OPEN: ColumnElement[bool] = not_(
+    and_(Alarm.cleared_at.is_not(None), Alarm.acknowledged_at.is_not(None))
+)
+"""An alarm condition not yet both cleared and acknowledged (latched)."""
+
+
+@dataclass(frozen=True)
+class AlarmTotals:
+    """Counts over a set of alarm conditions.
+
+    Attributes:
+        raised: raised now (not cleared).
+        raised_critical: raised now with critical severity.
+        cleared_unacknowledged: cleared by their source, still to be acknowledged.
+    """
+
+    raised: int
+    raised_critical: int
+    cleared_unacknowledged: int
+
+
 class AlarmRepository(Repository[Alarm]):
-    """Alarms (no delete method: alarms are kept for good)."""
+    """Alarm conditions (no delete method: alarms are kept for good)."""
 
     model = Alarm
+
+    def open_condition(
+        self,
+        *,
+        source: AlarmSource,
+        device_id: int | None,
+        session_id: int | None,
+        code: int,
+        node: int | None = None,
+        bus: str | None = None,
+    ) -> Alarm | None:
+        """The open (not cleared-and-acknowledged) condition with this key, the newest if several."""
+        return self.db.scalar(
+            select(Alarm)
+            .where(
+                Alarm.source == source,
+                _equals(Alarm.device_id, device_id),
+                _equals(Alarm.session_id, session_id),
+                Alarm.code == code,
+                _equals(Alarm.node, node),
+                _equals(Alarm.bus, bus),
+                ALARM_IS_OPEN,
+            )
+            .order_by(Alarm.id.desc())
+            .limit(1)
+        )
 
     def uncleared(
         self,
@@ -164,20 +220,72 @@ class AlarmRepository(Repository[Alarm]):
         node: int | None = None,
         bus: str | None = None,
     ) -> Sequence[Alarm]:
-        """The alarms from ``source`` about the device with this code, node and bus, not cleared yet, oldest
-        first (the server's own alarms have no node or bus)."""
+        """The conditions from ``source`` about the device with this code, node and bus, raised now (not
+        cleared), in any session, oldest first (the server's own alarms have no node or bus)."""
         return self.db.scalars(
             select(Alarm)
             .where(
                 Alarm.source == source,
                 Alarm.device_id == device_id,
                 Alarm.code == code,
-                Alarm.node.is_(None) if node is None else Alarm.node == node,
-                Alarm.bus.is_(None) if bus is None else Alarm.bus == bus,
+                _equals(Alarm.node, node),
+                _equals(Alarm.bus, bus),
                 Alarm.cleared_at.is_(None),
             )
             .order_by(Alarm.id)
         ).all()
+
+    def add_episode(self, alarm: Alarm, raised_at: datetime, cleared_at: datetime | None = None) -> None:
+        """Records one raise (and, if given, its clear) of ``alarm``."""
+        self.db.add(AlarmEpisode(alarm_id=alarm.id, raised_at=raised_at, cleared_at=cleared_at))
+
+    def close_episode(self, alarm: Alarm, cleared_at: datetime) -> None:
+        """Sets the clear time of ``alarm``'s newest episode not cleared yet (one UPDATE)."""
+        newest = (
+            select(func.max(AlarmEpisode.id))
+            .where(AlarmEpisode.alarm_id == alarm.id, AlarmEpisode.cleared_at.is_(None))
+            .scalar_subquery()
+        )
+        self.db.execute(update(AlarmEpisode).where(AlarmEpisode.id == newest).values(cleared_at=cleared_at))
+
+    def episodes(self, alarm_id: int, *, offset: int, limit: int) -> tuple[Sequence[AlarmEpisode], int]:
+        """The condition's episodes, oldest first, and how many it has."""
+        where = (AlarmEpisode.alarm_id == alarm_id,)
+        count = self.db.scalar(select(func.count()).select_from(AlarmEpisode).where(*where)) or 0
+        rows = self.db.scalars(
+            select(AlarmEpisode).where(*where).order_by(AlarmEpisode.id).offset(offset).limit(limit)
+        ).all()
+        return rows, count
+
+    def totals(self, *conditions: ColumnElement[bool]) -> AlarmTotals:
+        """``AlarmTotals`` of the conditions matching ``conditions`` (one query)."""
+
+        def number(condition: ColumnElement[bool]) -> Any:
+            return func.coalesce(func.sum(case((condition, 1), else_=0)), 0)
+
+        raised = Alarm.cleared_at.is_(None)
+        row = self.db.execute(
+            select(
+                number(raised),
+                number(and_(raised, Alarm.severity == AlarmSeverity.CRITICAL)),
+                number(and_(Alarm.cleared_at.is_not(None), Alarm.acknowledged_at.is_(None))),
+            ).where(*conditions)
+        ).one()
+        return AlarmTotals(int(row[0]), int(row[1]), int(row[2]))
+
+    def acknowledge_all(self, *conditions: ColumnElement[bool], user_id: int, at: datetime) -> int:
+        """Acknowledges every unacknowledged condition matching ``conditions`` in one UPDATE.
+
+        Returns:
+            How many conditions were acknowledged.
+        """
+        result = self.db.execute(
+            update(Alarm)
+            .where(Alarm.acknowledged_at.is_(None), *conditions)
+            .values(acknowledged_at=at, acknowledged_by_id=user_id)
+            .execution_options(synchronize_session=False)
+        )
+        return int(getattr(result, "rowcount", 0) or 0)
 
 
 class AuditRepository(Repository[AuditEntry]):

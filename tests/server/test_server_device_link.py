@@ -337,7 +337,7 @@ def test_a_cleared_device_alarm_gets_its_clear_time_and_leaves_the_active_list(
         assert stored is not None and stored.cleared_at == clock.now
 
 
-def test_a_clear_matches_only_the_same_code_node_and_bus_and_clears_every_repeat_of_it(
+def test_a_clear_matches_only_the_same_code_node_and_bus_and_a_repeated_raise_is_the_same_condition(
     client: TestClient, device: DeviceHandle, therapist_headers: Headers
 ) -> None:
     with _link(client, device) as ws:
@@ -352,7 +352,8 @@ def test_a_clear_matches_only_the_same_code_node_and_bus_and_clears_every_repeat
     active = _alarms(client, therapist_headers, active=True)  # newest first
     assert [(a["node"], a["bus"]) for a in active] == [(None, None), (2, "right"), (3, "left")]
     cleared = [a for a in _alarms(client, therapist_headers) if a["cleared_at"] is not None]
-    assert [(a["node"], a["bus"]) for a in cleared] == [(2, "left"), (2, "left")]
+    # One condition: the second raise came while it was still raised, so it is no new episode.
+    assert [(a["node"], a["bus"], a["count"], a["state"]) for a in cleared] == [(2, "left", 1, "cleared")]
     with _link(client, device) as ws:
         _hello(ws)
         ws.send_json(_alarm("cleared", node=None, bus=None))

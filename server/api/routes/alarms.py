@@ -9,7 +9,15 @@ from fastapi import APIRouter, Path, Query
 from server.api.deps import ClockDep, CurrentUser, SessionDep, TherapistUser
 from server.db.repositories import AlarmRepository
 from server.errors import NotFoundError
-from server.schemas.alarms import AlarmPublic, AlarmsPublic
+from server.schemas.alarms import (
+    AlarmEpisodePublic,
+    AlarmEpisodesPublic,
+    AlarmPublic,
+    AlarmsAcknowledge,
+    AlarmsAcknowledged,
+    AlarmsPublic,
+    AlarmTotalsPublic,
+)
 from server.schemas.common import MAX_ID
 from server.services import alarms
 
@@ -26,30 +34,62 @@ def list_alarms(
     session_id: FilterId = None,
     device_id: FilterId = None,
     unacknowledged: bool = False,
-    active: Annotated[bool, Query(description="Only alarms not cleared (raised and still on).")] = False,
+    active: Annotated[bool, Query(description="Only conditions raised now (not cleared).")] = False,
+    open: Annotated[
+        bool, Query(description="Only open conditions (latched: not both cleared and acknowledged).")
+    ] = False,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> AlarmsPublic:
-    """Alarms, newest first, filtered by session, device, acknowledgement or whether still active."""
-    rows, count = alarms.list_alarms(
+    """Alarm conditions, newest first, filtered by session, device, acknowledgement or state; ``count`` and
+    ``totals`` cover every matching condition, not only the page."""
+    page = alarms.list_alarms(
         db,
         session_id=session_id,
         device_id=device_id,
         unacknowledged=unacknowledged,
         active=active,
+        open_only=open,
         offset=offset,
         limit=limit,
     )
-    return AlarmsPublic(data=[AlarmPublic.model_validate(row) for row in rows], count=count)
+    return AlarmsPublic(
+        data=[AlarmPublic.model_validate(row) for row in page.rows],
+        count=page.count,
+        totals=AlarmTotalsPublic.model_validate(page.totals),
+    )
+
+
+@router.post("/ack")
+def acknowledge_all(
+    body: AlarmsAcknowledge, db: SessionDep, clock: ClockDep, user: TherapistUser
+) -> AlarmsAcknowledged:
+    """Acknowledges every unacknowledged condition of a session (or of all) at once: one update, one audit
+    entry with the count."""
+    count = alarms.acknowledge_all(db, clock, user, session_id=body.session_id, max_id=body.max_id)
+    return AlarmsAcknowledged(acknowledged=count)
 
 
 @router.get("/{alarm_id}")
 def read_alarm(alarm_id: AlarmId, db: SessionDep, _user: CurrentUser) -> AlarmPublic:
-    """One alarm."""
+    """One alarm condition."""
     alarm = AlarmRepository(db).get(alarm_id)
     if alarm is None:
         raise NotFoundError("alarm", alarm_id)
     return AlarmPublic.model_validate(alarm)
+
+
+@router.get("/{alarm_id}/episodes")
+def list_episodes(
+    alarm_id: AlarmId,
+    db: SessionDep,
+    _user: CurrentUser,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> AlarmEpisodesPublic:
+    """A condition's episodes (each raise and its clear), oldest first."""
+    rows, count = alarms.episodes(db, alarm_id, offset=offset, limit=limit)
+    return AlarmEpisodesPublic(data=[AlarmEpisodePublic.model_validate(row) for row in rows], count=count)
 
 
 @router.post("/{alarm_id}/ack")

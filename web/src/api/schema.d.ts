@@ -13,11 +13,33 @@ export interface paths {
         };
         /**
          * List Alarms
-         * @description Alarms, newest first, filtered by session, device, acknowledgement or whether still active.
+         * @description Alarm conditions, newest first, filtered by session, device, acknowledgement or state; ``count`` and
+         *     ``totals`` cover every matching condition, not only the page.
          */
         get: operations["list_alarms_api_v1_alarms_get"];
         put?: never;
         post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/alarms/ack": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Acknowledge All
+         * @description Acknowledges every unacknowledged condition of a session (or of all) at once: one update, one audit
+         *     entry with the count.
+         */
+        post: operations["acknowledge_all_api_v1_alarms_ack_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -33,7 +55,7 @@ export interface paths {
         };
         /**
          * Read Alarm
-         * @description One alarm.
+         * @description One alarm condition.
          */
         get: operations["read_alarm_api_v1_alarms__alarm_id__get"];
         put?: never;
@@ -58,6 +80,26 @@ export interface paths {
          * @description Acknowledges an alarm (who, when); acknowledging again keeps the first acknowledgement.
          */
         post: operations["acknowledge_alarm_api_v1_alarms__alarm_id__ack_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/alarms/{alarm_id}/episodes": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Episodes
+         * @description A condition's episodes (each raise and its clear), oldest first.
+         */
+        get: operations["list_episodes_api_v1_alarms__alarm_id__episodes_get"];
+        put?: never;
+        post?: never;
         delete?: never;
         options?: never;
         head?: never;
@@ -710,8 +752,31 @@ export type webhooks = Record<string, never>;
 export interface components {
     schemas: {
         /**
+         * AlarmEpisodePublic
+         * @description One raise of a condition and its clear.
+         */
+        AlarmEpisodePublic: {
+            /** Cleared At */
+            cleared_at: string | null;
+            /**
+             * Raised At
+             * Format: date-time
+             */
+            raised_at: string;
+        };
+        /**
+         * AlarmEpisodesPublic
+         * @description A page of a condition's episodes, oldest first.
+         */
+        AlarmEpisodesPublic: {
+            /** Count */
+            count: number;
+            /** Data */
+            data: components["schemas"]["AlarmEpisodePublic"][];
+        };
+        /**
          * AlarmPublic
-         * @description An alarm, its acknowledgement and (device alarms) when the device reported it cleared.
+         * @description An alarm condition: its episodes' count, first raised and last seen, clear and acknowledgement.
          */
         AlarmPublic: {
             /** Acknowledged At */
@@ -722,26 +787,41 @@ export interface components {
             bus: string | null;
             /**
              * Cleared At
-             * @description When the condition was reported gone (UTC): by the device for its alarms, by the server when the device link came back for a link-silent alarm; null: still active.
+             * @description When the condition was last reported gone (UTC): by the device for its alarms, by the server when the device link came back for a link-silent alarm; null: raised now.
              */
             cleared_at: string | null;
             /** Code */
             code: number;
+            /**
+             * Count
+             * @description Episodes (raises) of the condition.
+             */
+            count: number;
             /** Device Id */
             device_id: number | null;
             /** Id */
             id: number;
+            /**
+             * Last Seen At
+             * Format: date-time
+             * @description When it was last raised or reported on (UTC).
+             */
+            last_seen_at: string;
             /** Node */
             node: number | null;
             /**
              * Raised At
              * Format: date-time
+             * @description When the condition was first raised (UTC).
              */
             raised_at: string;
             /** Session Id */
             session_id: number | null;
+            /** @description The worst severity the condition was raised with. */
             severity: components["schemas"]["AlarmSeverity"];
             source: components["schemas"]["AlarmSource"];
+            /** @description active (raised), acknowledged (raised, acknowledged), cleared (gone, to acknowledge) or closed (cleared and acknowledged); open until closed. */
+            state: components["schemas"]["AlarmState"];
             /** Text */
             text: string;
         };
@@ -758,14 +838,74 @@ export interface components {
          */
         AlarmSource: "device" | "server";
         /**
+         * AlarmState
+         * @description Where an alarm condition is on its way raised → cleared by its source → acknowledged by a person.
+         *
+         *     A condition is latched (open) until it is both cleared and acknowledged, in either order.
+         * @enum {string}
+         */
+        AlarmState: "active" | "acknowledged" | "cleared" | "closed";
+        /**
+         * AlarmTotalsPublic
+         * @description Counts over every condition matching the filters (not only the page).
+         */
+        AlarmTotalsPublic: {
+            /**
+             * Cleared Unacknowledged
+             * @description Cleared by their source, still to be acknowledged.
+             */
+            cleared_unacknowledged: number;
+            /**
+             * Raised
+             * @description Raised now (not cleared).
+             */
+            raised: number;
+            /**
+             * Raised Critical
+             * @description Raised now and critical.
+             */
+            raised_critical: number;
+        };
+        /**
+         * AlarmsAcknowledge
+         * @description Acknowledge every unacknowledged condition, of one session or of all.
+         */
+        AlarmsAcknowledge: {
+            /**
+             * Max Id
+             * @description Only conditions up to this id (the newest the person saw), so that one raised meanwhile is not acknowledged unseen.
+             */
+            max_id?: number | null;
+            /**
+             * Session Id
+             * @description Absent: every session's (and none's).
+             */
+            session_id?: number | null;
+        };
+        /**
+         * AlarmsAcknowledged
+         * @description What "acknowledge all" did.
+         */
+        AlarmsAcknowledged: {
+            /**
+             * Acknowledged
+             * @description How many conditions were acknowledged.
+             */
+            acknowledged: number;
+        };
+        /**
          * AlarmsPublic
-         * @description A page of alarms, newest first.
+         * @description A page of alarm conditions, newest first, with the true total and totals by state.
          */
         AlarmsPublic: {
-            /** Count */
+            /**
+             * Count
+             * @description How many conditions match the filters (all pages).
+             */
             count: number;
             /** Data */
             data: components["schemas"]["AlarmPublic"][];
+            totals: components["schemas"]["AlarmTotalsPublic"];
         };
         /**
          * AuditEntriesPublic
@@ -1709,8 +1849,10 @@ export interface operations {
                 session_id?: number | null;
                 device_id?: number | null;
                 unacknowledged?: boolean;
-                /** @description Only alarms not cleared (raised and still on). */
+                /** @description Only conditions raised now (not cleared). */
                 active?: boolean;
+                /** @description Only open conditions (latched: not both cleared and acknowledged). */
+                open?: boolean;
                 offset?: number;
                 limit?: number;
             };
@@ -1727,6 +1869,84 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["AlarmsPublic"];
+                };
+            };
+            /** @description Malformed request body (not decodable) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Not authenticated */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Role not allowed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Conflict with the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description A field outside its bound */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ValidationErrorPublic"];
+                };
+            };
+        };
+    };
+    acknowledge_all_api_v1_alarms_ack_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["AlarmsAcknowledge"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AlarmsAcknowledged"];
                 };
             };
             /** @description Malformed request body (not decodable) */
@@ -1879,6 +2099,85 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["AlarmPublic"];
+                };
+            };
+            /** @description Malformed request body (not decodable) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Not authenticated */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Role not allowed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description Conflict with the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description A field outside its bound */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ValidationErrorPublic"];
+                };
+            };
+        };
+    };
+    list_episodes_api_v1_alarms__alarm_id__episodes_get: {
+        parameters: {
+            query?: {
+                offset?: number;
+                limit?: number;
+            };
+            header?: never;
+            path: {
+                alarm_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AlarmEpisodesPublic"];
                 };
             };
             /** @description Malformed request body (not decodable) */
