@@ -99,6 +99,8 @@ EMCY_DRIVE_OVER_TEMPERATURE = 0x4310
 EMCY_HEARTBEAT_LOST = 0x8130
 EMCY_TORQUE_SATURATION = 0xFF01
 EMCY_FALL_DETECTED = 0xFF02
+EMCY_BRIDGE_BEHIND = 0xFF20
+"""The bridge's own condition (node 0x10, no EMCY on the bus): it handles the buses' frames late."""
 EMCY_TEXT = {
     EMCY_DRIVE_OVER_TEMPERATURE: "A drive is too hot; its torque is off until it cools and is reset.",
     EMCY_HEARTBEAT_LOST: (

@@ -1,4 +1,4 @@
-"""Alarms the bridge raises from EMCY frames and lost heartbeats, and the book that keeps the active ones."""
+"""Alarms the bridge raises (EMCY, lost heartbeats, its own lateness) and the book of the active ones."""
 
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ class AlarmSource(Enum):
 
     EMCY = "emcy"
     HEARTBEAT = "heartbeat"
+    BRIDGE = "bridge"
+    """The bridge itself (e.g. it falls behind the buses)."""
 
 
 @dataclass(frozen=True)
@@ -23,7 +25,7 @@ class Alarm:
     Attributes:
         code: CiA 301 emergency error code (a lost heartbeat uses 0x8130, "heartbeat error").
         node: node id the alarm is about.
-        bus: bus name (``right`` or ``left``).
+        bus: bus name (``right`` or ``left``; ``both`` for the bridge's own lateness).
         register: CiA 301 error register (0x1001) from the EMCY frame; None for a lost heartbeat.
         time_s: bridge clock when it was raised, in s.
         text: plain-language text for the therapist.

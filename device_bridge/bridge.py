@@ -31,6 +31,7 @@ from device_bridge.decoder import DEFAULT_CAPACITY_ROWS, SAMPLE_COLUMNS, Decoder
 from device_bridge.emcy import EmcyConsumer
 from device_bridge.errors import BridgeError
 from device_bridge.heartbeat import HeartbeatConsumer, HeartbeatProducer
+from device_bridge.lateness import LatenessMonitor
 from device_bridge.recorder import Recorder
 from device_bridge.settings import SettingsClient
 from device_bridge.status import BridgeStatus, BusLoadMeter, BusStatus, NodeStatus
@@ -81,6 +82,7 @@ class Bridge:
         self.alarms = AlarmBook()
         self.decoder = Decoder(self.tally, LEGS, capacity_rows)
         self.heartbeats = HeartbeatConsumer(self.alarms, LEGS)
+        self.lateness = LatenessMonitor(self.alarms, len(LEGS))
         self.emcy = EmcyConsumer(self.alarms, LEGS)
         self.producer = HeartbeatProducer(self.buses) if produce_heartbeat and self.buses else None
         self.recorder = recorder
@@ -164,13 +166,18 @@ class Bridge:
                     )
                 break
             if msg is None:
+                self.lateness.caught_up(index, now_s)
                 break
+            self.lateness.on_frame(index, msg.timestamp)
             self._dispatch(index, msg, now_s)
             got += 1
         return got
 
     def feed(self, bus: str, msg: can.Message, now_s: float) -> None:
-        """Process one frame of bus ``bus`` (``right``/``left``) at bridge time ``now_s`` (replay)."""
+        """Process one frame of bus ``bus`` (``right``/``left``) at bridge time ``now_s`` (replay).
+
+        Fed frames have no receive queue, so the bridge's lateness is measured by ``poll`` only.
+        """
         with self._lock:
             self._dispatch(LEGS.index(bus), msg, now_s)
             if now_s - self._last_tick_s >= TICK_INTERVAL_S:
@@ -180,7 +187,10 @@ class Bridge:
         """Classify and handle one frame; never raises."""
         try:
             self._meters[bus].add(now_s, len(msg.data))
-            kind = self._classify(bus, msg, now_s)
+            # The frame's own time (the interface's stamp; unstamped: now) judges heartbeat timeouts.
+            frame_s = msg.timestamp if msg.timestamp > 0.0 else now_s
+            self.heartbeats.on_frame(bus, frame_s, now_s)
+            kind = self._classify(bus, msg, now_s, frame_s)
         except Exception:
             kind = FrameKind.UNHANDLED
             if now_s - self._unhandled_logged_s >= 1.0:
@@ -193,8 +203,10 @@ class Bridge:
         else:
             self.tally.count(bus, kind)
 
-    def _classify(self, bus: int, msg: can.Message, now_s: float) -> FrameKind | None:  # noqa: PLR0911
-        """Handle one frame; returns its kind, or None if the decoder already counted it."""
+    def _classify(  # noqa: PLR0911
+        self, bus: int, msg: can.Message, now_s: float, frame_s: float
+    ) -> FrameKind | None:
+        """Handle one frame stamped ``frame_s``; returns its kind, or None if the decoder counted it."""
         if msg.is_error_frame:
             return FrameKind.ERROR_FRAME
         if msg.is_remote_frame:
@@ -207,7 +219,7 @@ class Bridge:
         if self.decoder.feed(bus, cob, data, now_s):
             return None
         if HEARTBEAT_BASE < cob <= HEARTBEAT_BASE + 0x7F:
-            return self._on_heartbeat(bus, cob - HEARTBEAT_BASE, data, now_s)
+            return self._on_heartbeat(bus, cob - HEARTBEAT_BASE, data, now_s, frame_s)
         if self.emcy.is_emcy(cob):
             return FrameKind.EMCY if self.emcy.on_emcy(bus, cob, data, now_s) else FrameKind.WRONG_DLC
         if SDO_TX_BASE < cob <= SDO_TX_BASE + 0x7F or SDO_RX_BASE < cob <= SDO_RX_BASE + 0x7F:
@@ -216,19 +228,21 @@ class Bridge:
             return FrameKind.NMT if len(data) == 2 else FrameKind.WRONG_DLC
         return FrameKind.UNKNOWN_COB_ID
 
-    def _on_heartbeat(self, bus: int, node: int, data: bytes | bytearray, now_s: float) -> FrameKind:
+    def _on_heartbeat(
+        self, bus: int, node: int, data: bytes | bytearray, now_s: float, frame_s: float
+    ) -> FrameKind:
         if len(data) != 1:
             return FrameKind.WRONG_DLC
         if node == BRIDGE_NODE_ID:
             return FrameKind.OWN_HEARTBEAT
         if not self.heartbeats.is_consumed(node):
             return FrameKind.UNKNOWN_COB_ID
-        if self.heartbeats.on_heartbeat(bus, node, data[0], now_s):
+        if self.heartbeats.on_heartbeat(bus, node, data[0], now_s, frame_s):
             return FrameKind.HEARTBEAT
         return FrameKind.BAD_HEARTBEAT_STATE
 
     def tick(self, now_s: float | None = None) -> None:
-        """Run the periodic duties now: own heartbeat, heartbeat timeouts, recorder."""
+        """Run the periodic duties now: own heartbeat, heartbeat timeouts, own lateness, recorder."""
         with self._lock:
             self._tick(self.clock() if now_s is None else now_s)
 
@@ -237,6 +251,7 @@ class Bridge:
         if self.producer is not None:
             self.producer.tick(now_s)
         self.heartbeats.check(now_s)
+        self.lateness.check(now_s)
         if self.recorder is not None:
             self.recorder.poll()
 

@@ -4,6 +4,13 @@ canopen's ``NmtMaster`` keeps the last state it heard, so a dead node still read
 consumer here declares a node LOST when no heartbeat came for ``2.5 × 100 ms`` (CiA 301 0x1016) and
 raises an alarm that its next heartbeat clears. The timeout is armed by a node's first heartbeat, as in
 CiA 301: a node never heard stays UNKNOWN. Time is injected: every method takes the bridge clock in s.
+
+A heartbeat's age is judged on the bus's own time: its frame timestamp against the newest frame seen on
+that bus (plus, once the bus has gone quiet, how long the bridge has heard nothing on it). So frames that
+queued while the bridge's process was starved, stamped on time by the interface, do not make a node look
+lost when they are processed late. The bridge clock's age (processing time) must also have passed the
+timeout: a simulated bridge clock that runs slower than the interface's stamps (lock-step tests on
+``virtual`` buses, which stamp wall time) does not make nodes look lost either.
 """
 
 from __future__ import annotations
@@ -87,12 +94,31 @@ class NodeRecord:
     Attributes:
         state: current state.
         since_s: when it entered that state, in s (None while UNKNOWN).
-        last_heartbeat_s: when its last heartbeat arrived, in s.
+        last_heartbeat_s: bridge clock when its last heartbeat was processed, in s.
+        last_heartbeat_frame_s: that heartbeat's own timestamp (the bus's time), in s.
     """
 
     state: NodeState = NodeState.UNKNOWN
     since_s: float | None = None
     last_heartbeat_s: float | None = None
+    last_heartbeat_frame_s: float | None = None
+
+
+@dataclass
+class BusTime:
+    """The newest frame seen on one bus.
+
+    Attributes:
+        newest_frame_s: its timestamp (the bus's time), in s.
+        seen_at_s: bridge clock when it was processed, in s.
+    """
+
+    newest_frame_s: float = float("-inf")
+    seen_at_s: float = float("-inf")
+
+    def now(self, now_s: float) -> float:
+        """The bus's time at bridge time ``now_s``: its newest frame's plus how long it was quiet since."""
+        return self.newest_frame_s + max(0.0, now_s - self.seen_at_s)
 
 
 class HeartbeatConsumer:
@@ -117,6 +143,7 @@ class HeartbeatConsumer:
         self.nodes = nodes
         self.timeout_s = timeout_s
         self._records = [{n: NodeRecord() for n in nodes} for _ in bus_names]
+        self._bus_times = [BusTime() for _ in bus_names]
         self.transitions: list[NodeTransition] = []
         """Every transition so far (bounded by ``MAX_TRANSITIONS``, oldest dropped)."""
 
@@ -126,13 +153,28 @@ class HeartbeatConsumer:
         """Whether heartbeats of this node id are tracked."""
         return node in self.nodes
 
-    def on_heartbeat(self, bus: int, node: int, state_byte: int, now_s: float) -> bool:
-        """Record a heartbeat; returns False (and changes nothing) for an undefined state byte."""
+    def on_frame(self, bus: int, frame_s: float, now_s: float) -> None:
+        """Note a frame of any kind on ``bus``: its timestamp ``frame_s`` and the bridge time ``now_s``."""
+        bus_time = self._bus_times[bus]
+        bus_time.newest_frame_s = max(frame_s, bus_time.newest_frame_s)
+        bus_time.seen_at_s = now_s
+
+    def on_heartbeat(
+        self, bus: int, node: int, state_byte: int, now_s: float, frame_s: float | None = None
+    ) -> bool:
+        """Record a heartbeat processed at bridge time ``now_s``, stamped ``frame_s`` (None: ``now_s``).
+
+        Returns:
+            False (and changes nothing) for an undefined state byte.
+        """
         state = HEARTBEAT_STATES.get(state_byte & 0x7F)
         if state is None:
             return False
+        stamp_s = now_s if frame_s is None else frame_s
+        self.on_frame(bus, stamp_s, now_s)
         record = self._records[bus][node]
         record.last_heartbeat_s = now_s
+        record.last_heartbeat_frame_s = stamp_s
         if record.state is not state:
             if record.state is NodeState.LOST:
                 self.alarms.clear(self.bus_names[bus], node, AlarmSource.HEARTBEAT)
@@ -140,16 +182,17 @@ class HeartbeatConsumer:
         return True
 
     def check(self, now_s: float) -> list[NodeTransition]:
-        """Declare lost every node whose last heartbeat is ``timeout_s`` or more old; returns the losses."""
+        """Declare lost every node whose last heartbeat is ``timeout_s`` or more old, on the bus's time and
+        on the bridge clock (see the module docstring); returns the losses."""
         losses = []
         for bus, records in enumerate(self._records):
+            bus_now_s = self._bus_times[bus].now(now_s)
             for node, record in records.items():
-                last = record.last_heartbeat_s
-                if (
-                    last is not None
-                    and record.state is not NodeState.LOST
-                    and now_s - last >= self.timeout_s - _TIME_EPS_S
-                ):
+                heard_s, stamped_s = record.last_heartbeat_s, record.last_heartbeat_frame_s
+                if record.state is NodeState.LOST or heard_s is None or stamped_s is None:
+                    continue
+                age_s = min(bus_now_s - stamped_s, now_s - heard_s)
+                if age_s >= self.timeout_s - _TIME_EPS_S:
                     losses.append(self._transition(bus, node, record, NodeState.LOST, now_s))
                     self.alarms.raise_alarm(self._lost_alarm(bus, node, now_s))
         return losses
@@ -161,7 +204,10 @@ class HeartbeatConsumer:
     def records(self) -> dict[str, dict[int, NodeRecord]]:
         """Copies of every node's record, ``{bus: {node: record}}``."""
         return {
-            name: {n: NodeRecord(r.state, r.since_s, r.last_heartbeat_s) for n, r in recs.items()}
+            name: {
+                n: NodeRecord(r.state, r.since_s, r.last_heartbeat_s, r.last_heartbeat_frame_s)
+                for n, r in recs.items()
+            }
             for name, recs in zip(self.bus_names, self._records, strict=True)
         }
 
