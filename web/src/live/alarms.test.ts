@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { alarmLine, bannerAlarms, foldedLabel, keyedOrder } from "./alarms";
+import { alarmLine, bannerAlarms, bannerWorst, foldedLabel, keyedOrder, summaryLine } from "./alarms";
 
 const alarm = (id: number, severity: string, raised: string, extra: object = {}) => ({
   id,
@@ -20,6 +20,15 @@ describe("bannerAlarms", () => {
       alarm(5, "info", "2026-01-01T13:00:00Z"),
     ]);
     expect(shown.map((a) => a.id)).toEqual([2, 3, 1, 5]);
+  });
+
+  it("lists conditions raised now before cleared ones, whatever their worst severity, most recently seen first", () => {
+    const shown = bannerAlarms([
+      alarm(1, "critical", "2026-01-01T09:00:00Z", { cleared_at: "2026-01-01T09:30:00Z", count: 37, last_seen_at: "2026-01-01T09:29:00Z" }),
+      alarm(2, "warning", "2026-01-01T10:00:00Z"),
+      alarm(3, "warning", "2026-01-01T08:00:00Z", { count: 4, last_seen_at: "2026-01-01T11:00:00Z" }),
+    ]);
+    expect(shown.map((a) => a.id)).toEqual([3, 2, 1]);
   });
 });
 
@@ -68,9 +77,27 @@ describe("keyedOrder", () => {
 });
 
 describe("foldedLabel", () => {
-  it("counts the folded alarms and says how many of them are critical", () => {
-    expect(foldedLabel([alarm(1, "warning", "t"), alarm(2, "info", "t")])).toBe("+2 more");
-    expect(foldedLabel([alarm(1, "critical", "t"), alarm(2, "info", "t"), alarm(3, "critical", "t")])).toBe("+3 more, 2 critical");
+  it("counts the folded conditions, loaded or not, and says how many of them are critical", () => {
+    expect(foldedLabel(2, 0)).toBe("+2 more");
+    expect(foldedLabel(1548, 2)).toBe("+1548 more, 2 critical");
+  });
+});
+
+describe("bannerWorst and summaryLine", () => {
+  const none = { raised: 0, raised_critical: 0, cleared_unacknowledged: 0 };
+
+  it("colours the banner by what is raised now, not by the worst severity of cleared conditions", () => {
+    const flapped = alarm(1, "critical", "t", { cleared_at: "t2", count: 2638 });
+    expect(bannerWorst({ ...none, cleared_unacknowledged: 1 }, [flapped])).toBe("info");
+    expect(bannerWorst({ ...none, raised: 1 }, [flapped, alarm(2, "warning", "t")])).toBe("warning");
+    expect(bannerWorst({ ...none, raised: 3, raised_critical: 1 }, [])).toBe("critical");
+  });
+
+  it("says how many conditions wait for acknowledgement, how many are on now and how many cleared", () => {
+    expect(summaryLine(1550, { raised: 3, raised_critical: 1, cleared_unacknowledged: 1547 })).toBe(
+      "1550 alarms to acknowledge: 3 on now (1 critical), 1547 cleared",
+    );
+    expect(summaryLine(1, { ...none, raised: 1 })).toBe("1 alarm to acknowledge: 1 on now");
   });
 });
 
@@ -83,5 +110,11 @@ describe("alarmLine", () => {
     );
     const linkBack = alarm(3, "critical", "2026-01-01T10:00:00Z", { cleared_at: "2026-01-01T10:01:00Z", source: "server" });
     expect(alarmLine(linkBack, time)).toBe("Critical — alarm 3 (since 10:00:00; cleared, the condition is gone)");
+  });
+
+  it("gives a condition raised more than once its count, first and last time", () => {
+    const time = (iso: string) => iso.slice(11, 19);
+    const flapped = alarm(4, "critical", "2026-01-01T10:00:00Z", { count: 37, last_seen_at: "2026-01-01T10:14:59Z", cleared_at: "2026-01-01T10:15:00Z" });
+    expect(alarmLine(flapped, time)).toBe("Critical — alarm 4 ×37 (first 10:00:00, last 10:14:59; the device reports it cleared)");
   });
 });

@@ -1,8 +1,13 @@
 /**
- * The alarms banner's content: unacknowledged alarms of the session, most severe then newest first on the first
+ * The alarms banner's content: the session's unacknowledged alarm conditions (one per source, node and code, with
+ * how often it was raised), raised ones before cleared ones, most severe then most recently seen first on the first
  * load, then in a stable order (`keyedOrder`: shown alarms keep their places, new ones join at the end), each in
- * plain words (what, how urgent, since when, whether it is reported gone).
+ * plain words (what, how urgent, how often, since when, whether it is reported gone).
+ *
+ * A condition's severity is the worst it was raised with; a cleared one keeps that word but is shown muted and does
+ * not colour the banner: a heartbeat that flapped and is gone is not a critical alarm on now.
  */
+import { counted } from "./plural";
 
 export type Severity = "critical" | "warning" | "info";
 
@@ -15,6 +20,17 @@ export interface AlarmLike {
   acknowledged_at?: string | null;
   /** When the condition was reported gone: by the device, or by the server for its own (newer servers). */
   cleared_at?: string | null;
+  /** Episodes (raises) of the condition. */
+  count?: number;
+  /** When it was last raised or reported on. */
+  last_seen_at?: string;
+}
+
+/** Totals over every listed condition, not only the loaded page (`AlarmTotalsPublic`). */
+export interface AlarmTotals {
+  raised: number;
+  raised_critical: number;
+  cleared_unacknowledged: number;
 }
 
 const RANK: Record<string, number> = { critical: 0, warning: 1, info: 2 };
@@ -29,24 +45,50 @@ export function severityOf(alarm: AlarmLike): Severity {
   return alarm.severity === "critical" || alarm.severity === "warning" ? alarm.severity : "info";
 }
 
-/** The alarms to show: unacknowledged only, critical first, then newest first. */
+const seenAt = (a: AlarmLike): number => Date.parse(a.last_seen_at ?? a.raised_at);
+
+/** The alarms to show: unacknowledged only, raised before cleared, critical first, then most recently seen first. */
 export function bannerAlarms<T extends AlarmLike>(alarms: readonly T[]): T[] {
   return alarms
     .filter((a) => !a.acknowledged_at)
     .sort((a, b) => {
+      const byRaised = Number(Boolean(a.cleared_at)) - Number(Boolean(b.cleared_at));
+      if (byRaised !== 0) return byRaised;
       const bySeverity = (RANK[severityOf(a)] ?? 2) - (RANK[severityOf(b)] ?? 2);
-      return bySeverity !== 0 ? bySeverity : Date.parse(b.raised_at) - Date.parse(a.raised_at);
+      return bySeverity !== 0 ? bySeverity : seenAt(b) - seenAt(a);
     });
 }
 
-/** One alarm as a line: "Critical — <text> (since 14:03:12; the device reports it cleared)". */
+/**
+ * One condition as a line: "Critical — <text> (since 14:03:12)", or with its count "Critical — <text> ×37 (first
+ * 14:03:12, last 14:17:40; the device reports it cleared)".
+ */
 export function alarmLine(alarm: AlarmLike, timeText: (iso: string) => string): string {
   const text = alarm.text.trim() || "Unnamed alarm";
-  const since = timeText(alarm.raised_at);
+  const count = alarm.count ?? 1;
+  const when =
+    count > 1 && alarm.last_seen_at
+      ? `first ${timeText(alarm.raised_at)}, last ${timeText(alarm.last_seen_at)}`
+      : `since ${timeText(alarm.raised_at)}`;
   // The server clears its own alarm (the device link silent) when the link is back.
   const reporter = alarm.source === "server" ? "; cleared, the condition is gone" : "; the device reports it cleared";
   const cleared = alarm.cleared_at ? reporter : "";
-  return `${SEVERITY_WORD[severityOf(alarm)]} — ${text} (since ${since}${cleared})`;
+  const times = count > 1 ? ` ×${count}` : "";
+  return `${SEVERITY_WORD[severityOf(alarm)]} — ${text}${times} (${when}${cleared})`;
+}
+
+/** The banner's colour: the worst severity among the conditions raised now (cleared ones do not count). */
+export function bannerWorst(totals: AlarmTotals, listed: readonly AlarmLike[]): Severity {
+  if (totals.raised_critical > 0) return "critical";
+  return listed.some((a) => !a.cleared_at && severityOf(a) === "warning") || totals.raised > 0 ? "warning" : "info";
+}
+
+/** What the banner holds in words: "3 alarms to acknowledge: 1 on now (1 critical), 2 cleared". */
+export function summaryLine(count: number, totals: AlarmTotals): string {
+  const parts: string[] = [];
+  if (totals.raised > 0) parts.push(`${totals.raised} on now${totals.raised_critical > 0 ? ` (${totals.raised_critical} critical)` : ""}`);
+  if (totals.cleared_unacknowledged > 0) parts.push(`${totals.cleared_unacknowledged} cleared`);
+  return `${counted(count, "alarm")} to acknowledge${parts.length ? `: ${parts.join(", ")}` : ""}`;
 }
 
 /**
@@ -88,8 +130,7 @@ export function keyedOrder<T extends { id: number }>(previous: readonly number[]
   return { order, added, removed };
 }
 
-/** The fold button's words for the alarms behind it: "+3 more", "+3 more, 1 critical". */
-export function foldedLabel(folded: readonly AlarmLike[]): string {
-  const critical = folded.filter((a) => severityOf(a) === "critical").length;
-  return critical > 0 ? `+${folded.length} more, ${critical} critical` : `+${folded.length} more`;
+/** The fold button's words for the conditions behind it (loaded or not): "+3 more", "+3 more, 1 critical". */
+export function foldedLabel(hidden: number, hiddenCritical: number): string {
+  return hiddenCritical > 0 ? `+${hidden} more, ${hiddenCritical} critical` : `+${hidden} more`;
 }

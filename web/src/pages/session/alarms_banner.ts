@@ -1,16 +1,23 @@
 /**
- * The alarms banner: the session's unacknowledged alarms in plain words, severity colours, each with an
- * Acknowledge button (`POST /alarms/{id}/ack`). Reloaded on live alarm events and on a slow poll; a reload
- * updates the list in place, keyed by alarm id (`keyedOrder`): the item and button of an alarm that stays are
- * the same DOM nodes in the same place, new alarms are appended, acknowledged ones removed.
+ * The alarms banner: the session's unacknowledged alarm conditions in plain words, one line each with how often
+ * it was raised ("×37"), severity colours, each with an Acknowledge button (`POST /alarms/{id}/ack`), the true
+ * totals from the server (not only the loaded page) and "Acknowledge all N" as one request (`POST /alarms/ack`).
+ * Reloaded on live alarm events and on a slow poll; a reload updates the list in place, keyed by alarm id
+ * (`keyedOrder`): the item and button of an alarm that stays are the same DOM nodes in the same place, new alarms
+ * are appended, acknowledged ones removed.
  */
-import { get, post, type Alarm } from "../../api/client";
+import { get, post, type Alarm, type Schemas } from "../../api/client";
 import { h } from "../../dom";
-import { alarmLine, bannerAlarms, foldedLabel, keyedOrder, severityOf, type AlarmLike } from "../../live/alarms";
+import { alarmLine, bannerAlarms, bannerWorst, foldedLabel, keyedOrder, severityOf, summaryLine, type AlarmLike, type AlarmTotals } from "../../live/alarms";
 import { notice } from "../../ui/layout";
 
 /** Alarms listed before the rest fold under "N more" (the banner must not push the charts off the tablet). */
 const SHOWN_FOLDED = 2;
+/** Conditions loaded at most (the rest are counted, not listed). */
+const LOADED = 50;
+
+type AlarmPage = Schemas["AlarmsPublic"];
+type Acknowledged = Schemas["AlarmsAcknowledged"];
 
 const timeText = (iso: string): string => {
   const date = new Date(iso);
@@ -28,8 +35,12 @@ export class AlarmsBanner {
   readonly element: HTMLElement;
   private readonly list: HTMLElement;
   private readonly message: HTMLElement;
+  private readonly summary: HTMLElement;
   private readonly more: HTMLButtonElement;
   private readonly ackAll: HTMLButtonElement;
+  /** Conditions the server lists (all pages), and its totals. */
+  private total = 0;
+  private totals: AlarmTotals = { raised: 0, raised_critical: 0, cleared_unacknowledged: 0 };
   /** Listed alarm ids, in list order (`keyedOrder`). */
   private shown: number[] = [];
   private readonly items = new Map<number, BannerItem>();
@@ -44,6 +55,7 @@ export class AlarmsBanner {
     private readonly canAcknowledge: () => boolean,
   ) {
     this.list = h("ul", { class: "alarm-list" });
+    this.summary = h("p", { class: "alarm-summary", "data-testid": "alarm-summary" });
     this.message = h("div");
     this.more = h("button", { type: "button", class: "alarm-more", hidden: true, "aria-expanded": "false" });
     this.more.addEventListener("click", () => {
@@ -55,6 +67,7 @@ export class AlarmsBanner {
     this.element = h(
       "section",
       { class: "alarm-banner", "data-testid": "alarm-banner", "data-count": "0", hidden: true, "aria-live": "assertive" },
+      this.summary,
       this.list,
       h("div", { class: "alarm-tools" }, this.more, this.ackAll),
       this.message,
@@ -71,7 +84,9 @@ export class AlarmsBanner {
       try {
         do {
           this.again = false;
-          const page = await get<{ data: Alarm[] }>(`/alarms?session_id=${this.sessionId}&unacknowledged=true&limit=50`);
+          const page = await get<AlarmPage>(`/alarms?session_id=${this.sessionId}&unacknowledged=true&limit=${LOADED}`);
+          this.total = page.count;
+          this.totals = page.totals;
           this.render(bannerAlarms(page.data as (Alarm & AlarmLike)[]));
         } while (this.again);
       } catch (error) {
@@ -106,13 +121,16 @@ export class AlarmsBanner {
       item.alarm = alarm;
     }
     this.shown = order.map((a) => a.id);
+    const total = Math.max(this.total, order.length);
     if (order.length === 0) this.unfolded = false;
     this.element.hidden = order.length === 0;
-    this.ackAll.hidden = order.length < 2 || !canAck;
-    this.ackAll.textContent = `Acknowledge all ${order.length}`;
-    this.element.dataset["count"] = String(order.length);
-    const worst = order.some((a) => severityOf(a) === "critical") ? "critical" : order.some((a) => severityOf(a) === "warning") ? "warning" : "info";
-    const bannerClass = `alarm-banner worst-${worst}`;
+    this.ackAll.hidden = total < 2 || !canAck;
+    this.ackAll.textContent = `Acknowledge all ${total}`;
+    this.element.dataset["count"] = String(total);
+    const more = total > order.length ? ` (the ${order.length} most recent listed)` : "";
+    const summary = `${summaryLine(total, this.totals)}${more}`;
+    if (this.summary.textContent !== summary) this.summary.textContent = summary;
+    const bannerClass = `alarm-banner worst-${bannerWorst(this.totals, order)}`;
     if (this.element.className !== bannerClass) this.element.className = bannerClass;
     this.fold();
   }
@@ -127,38 +145,41 @@ export class AlarmsBanner {
   }
 
   private fold(): void {
-    const folded: AlarmLike[] = [];
+    let shownCritical = 0;
     this.shown.forEach((id, i) => {
       const item = this.items.get(id)!;
       const hidden = !this.unfolded && i >= SHOWN_FOLDED;
       if (item.element.hidden !== hidden) item.element.hidden = hidden;
-      if (i >= SHOWN_FOLDED && item.alarm) folded.push(item.alarm);
+      const alarm = item.alarm;
+      if (i < SHOWN_FOLDED && alarm && !alarm.cleared_at && severityOf(alarm) === "critical") shownCritical += 1;
     });
-    this.more.hidden = folded.length === 0;
-    this.more.textContent = this.unfolded ? "Show fewer" : foldedLabel(folded);
+    // Behind the fold: every condition the server counts past the first lines, loaded or not.
+    const hidden = Math.max(this.total, this.shown.length) - Math.min(SHOWN_FOLDED, this.shown.length);
+    this.more.hidden = this.shown.length <= SHOWN_FOLDED;
+    this.more.textContent = this.unfolded ? "Show fewer" : foldedLabel(hidden, Math.max(0, this.totals.raised_critical - shownCritical));
     this.more.setAttribute("aria-expanded", String(this.unfolded));
   }
 
+  /** Acknowledges every unacknowledged condition of the session in one request, up to the newest one listed (one
+   * raised meanwhile is not acknowledged unseen). */
   private async acknowledgeAll(): Promise<void> {
     this.ackAll.disabled = true;
-    const failed: string[] = [];
     const ids = [...this.shown];
     for (const id of ids) {
       this.pending.add(id);
       const ack = this.items.get(id)?.ack;
       if (ack) ack.disabled = true;
     }
-    for (const id of ids) {
-      try {
-        await post(`/alarms/${id}/ack`);
-      } catch (error) {
-        failed.push(`#${id}: ${(error as Error).message}`);
-      }
+    let failed: string | null = null;
+    try {
+      await post<Acknowledged>("/alarms/ack", { session_id: this.sessionId, max_id: Math.max(...ids) });
+    } catch (error) {
+      failed = (error as Error).message;
     }
     for (const id of ids) this.pending.delete(id);
     this.ackAll.disabled = false;
     await this.reload();
-    if (failed.length) this.message.replaceChildren(notice(`Not acknowledged: ${failed.join("; ")}`, "error"));
+    if (failed) this.message.replaceChildren(notice(`Not acknowledged: ${failed}`, "error"));
   }
 
   private async acknowledge(id: number, button: HTMLButtonElement): Promise<void> {
