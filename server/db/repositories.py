@@ -173,11 +173,13 @@ class AlarmTotals:
         raised: raised now (not cleared).
         raised_critical: raised now with critical severity.
         cleared_unacknowledged: cleared by their source, still to be acknowledged.
+        newest_id: the highest id among them (None: none).
     """
 
     raised: int
     raised_critical: int
     cleared_unacknowledged: int
+    newest_id: int | None
 
 
 class AlarmRepository(Repository[Alarm]):
@@ -269,9 +271,25 @@ class AlarmRepository(Repository[Alarm]):
                 number(raised),
                 number(and_(raised, Alarm.severity == AlarmSeverity.CRITICAL)),
                 number(and_(Alarm.cleared_at.is_not(None), Alarm.acknowledged_at.is_(None))),
+                func.max(Alarm.id),
             ).where(*conditions)
         ).one()
-        return AlarmTotals(int(row[0]), int(row[1]), int(row[2]))
+        return AlarmTotals(int(row[0]), int(row[1]), int(row[2]), None if row[3] is None else int(row[3]))
+
+    def page_by_urgency(
+        self, *conditions: ColumnElement[bool], offset: int, limit: int
+    ) -> tuple[Sequence[Alarm], int]:
+        """Like ``page``, most urgent first: raised before cleared, critical before warning before info,
+        then most recently seen first."""
+        rank = case(
+            (Alarm.severity == AlarmSeverity.CRITICAL, 0),
+            (Alarm.severity == AlarmSeverity.WARNING, 1),
+            else_=2,
+        )
+        where = select(Alarm).where(*conditions)
+        count = self.db.scalar(select(func.count()).select_from(where.subquery())) or 0
+        order = (Alarm.cleared_at.is_not(None), rank, Alarm.last_seen_at.desc(), Alarm.id.desc())
+        return self.db.scalars(where.order_by(*order).offset(offset).limit(limit)).all(), count
 
     def acknowledge_all(self, *conditions: ColumnElement[bool], user_id: int, at: datetime) -> int:
         """Acknowledges every unacknowledged condition matching ``conditions`` in one UPDATE.

@@ -61,6 +61,9 @@ class AlarmTotalsPublic(BaseModel):
     raised: int = Field(description="Raised now (not cleared).")
     raised_critical: int = Field(description="Raised now and critical.")
     cleared_unacknowledged: int = Field(description="Cleared by their source, still to be acknowledged.")
+    newest_id: int | None = Field(
+        description="The highest id among them (for acknowledge all's max_id); null: none match."
+    )
 
 
 class AlarmsPublic(BaseModel):

@@ -322,9 +322,10 @@ class AlarmPage:
     """A page of conditions and the totals of every condition matching the filters.
 
     Attributes:
-        rows: the page, newest first.
+        rows: the page, newest (or most urgent) first.
         count: how many conditions match (not only this page).
-        totals: of those, how many are raised now, raised now and critical, and cleared but unacknowledged.
+        totals: of those, how many are raised now, raised now and critical, cleared but unacknowledged, and
+            the newest one's id.
     """
 
     rows: Sequence[Alarm]
@@ -340,6 +341,7 @@ def list_alarms(
     unacknowledged: bool,
     active: bool = False,
     open_only: bool = False,
+    urgent_first: bool = False,
     offset: int,
     limit: int,
 ) -> AlarmPage:
@@ -347,7 +349,8 @@ def list_alarms(
 
     ``unacknowledged``: only those nobody acknowledged; ``active``: only those raised now (a device alarm
     until the device reports it gone, the link-silent alarm until the link is back); ``open_only``: only those
-    not yet both cleared and acknowledged (latched).
+    not yet both cleared and acknowledged (latched). ``urgent_first``: raised before cleared, then by
+    severity, then most recently seen first (else newest first).
     """
     conditions = _filters(
         session_id=session_id,
@@ -357,7 +360,10 @@ def list_alarms(
         open_only=open_only,
     )
     repository = AlarmRepository(db)
-    rows, count = repository.page(*conditions, offset=offset, limit=limit, newest_first=True)
+    if urgent_first:
+        rows, count = repository.page_by_urgency(*conditions, offset=offset, limit=limit)
+    else:
+        rows, count = repository.page(*conditions, offset=offset, limit=limit, newest_first=True)
     return AlarmPage(rows, count, repository.totals(*conditions))
 
 
@@ -381,7 +387,12 @@ def acknowledge_all(
 
     Returns:
         How many conditions were acknowledged.
+
+    Raises:
+        NotFoundError: unknown session.
     """
+    if session_id is not None and TherapySessionRepository(db).get(session_id) is None:
+        raise NotFoundError("session", session_id)
     conditions = _filters(session_id=session_id, device_id=None, max_id=max_id)
     acknowledged = AlarmRepository(db).acknowledge_all(*conditions, user_id=actor.id, at=clock())
     audit.record(

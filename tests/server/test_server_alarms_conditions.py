@@ -268,8 +268,12 @@ def test_acknowledge_all_leaves_a_condition_raised_after_the_newest_one_seen(
     assert left["code"] == 0x2000
 
 
-def test_viewers_may_not_acknowledge_all(client: TestClient, viewer_headers: Headers) -> None:
+def test_viewers_may_not_acknowledge_all_and_an_unknown_session_is_404(
+    client: TestClient, viewer_headers: Headers, therapist_headers: Headers
+) -> None:
     assert client.post(f"{API}/alarms/ack", json={}, headers=viewer_headers).status_code == 403
+    unknown = client.post(f"{API}/alarms/ack", json={"session_id": 999}, headers=therapist_headers)
+    assert unknown.status_code == 404, unknown.text
 
 
 def test_the_list_gives_the_true_total_and_totals_by_state_beyond_the_page(
@@ -278,12 +282,18 @@ def test_the_list_gives_the_true_total_and_totals_by_state_beyond_the_page(
     raised, cleared, critical = 70, 50, 4
     _many_conditions(app, clock, device, cleared, cleared=True)
     factory = app.state.session_factory
+    last_id = 0
     for k in range(raised):
-        severity = "critical" if k < critical else "warning"
-        store.store_alarm(factory, clock, device.id, _report("raised", code=0x3000 + k, severity=severity))
+        severity = "critical" if k < critical else "warning"  # the first raised are the critical ones
+        last_id = store.store_alarm(
+            factory, clock, device.id, _report("raised", code=0x3000 + k, severity=severity)
+        )
+        clock.advance(1)
 
-    page = client.get(
-        f"{API}/alarms", params={"unacknowledged": True, "limit": 50}, headers=viewer_headers
+    params: dict[str, Any] = {"unacknowledged": True, "limit": 50}
+    page = client.get(f"{API}/alarms", params=params, headers=viewer_headers).json()
+    urgent = client.get(
+        f"{API}/alarms", params=params | {"urgent_first": True}, headers=viewer_headers
     ).json()
 
     assert len(page["data"]) == 50
@@ -292,4 +302,9 @@ def test_the_list_gives_the_true_total_and_totals_by_state_beyond_the_page(
         "raised": raised,
         "raised_critical": critical,
         "cleared_unacknowledged": cleared,
+        "newest_id": last_id,
     }
+    # Newest first, the critical ones (raised first) are not on the first page; most urgent first, they lead.
+    assert all(a["severity"] == "warning" for a in page["data"])
+    assert [a["code"] for a in urgent["data"][:critical]] == [0x3000 + k for k in reversed(range(critical))]
+    assert all(a["cleared_at"] is None for a in urgent["data"])

@@ -38,6 +38,10 @@ def list_alarms(
     open: Annotated[
         bool, Query(description="Only open conditions (latched: not both cleared and acknowledged).")
     ] = False,
+    urgent_first: Annotated[
+        bool,
+        Query(description="Raised before cleared, critical first, then most recently seen (else newest)."),
+    ] = False,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> AlarmsPublic:
@@ -50,6 +54,7 @@ def list_alarms(
         unacknowledged=unacknowledged,
         active=active,
         open_only=open,
+        urgent_first=urgent_first,
         offset=offset,
         limit=limit,
     )

@@ -856,6 +856,11 @@ export interface components {
              */
             cleared_unacknowledged: number;
             /**
+             * Newest Id
+             * @description The highest id among them (for acknowledge all's max_id); null: none match.
+             */
+            newest_id: number | null;
+            /**
              * Raised
              * @description Raised now (not cleared).
              */
@@ -1853,6 +1858,8 @@ export interface operations {
                 active?: boolean;
                 /** @description Only open conditions (latched: not both cleared and acknowledged). */
                 open?: boolean;
+                /** @description Raised before cleared, critical first, then most recently seen (else newest). */
+                urgent_first?: boolean;
                 offset?: number;
                 limit?: number;
             };

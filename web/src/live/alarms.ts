@@ -31,6 +31,7 @@ export interface AlarmTotals {
   raised: number;
   raised_critical: number;
   cleared_unacknowledged: number;
+  newest_id?: number | null;
 }
 
 const RANK: Record<string, number> = { critical: 0, warning: 1, info: 2 };

@@ -41,6 +41,8 @@ export class AlarmsBanner {
   /** Conditions the server lists (all pages), and its totals. */
   private total = 0;
   private totals: AlarmTotals = { raised: 0, raised_critical: 0, cleared_unacknowledged: 0 };
+  /** The newest condition the server counted at the last load ("Acknowledge all" goes up to it). */
+  private newestId: number | null = null;
   /** Listed alarm ids, in list order (`keyedOrder`). */
   private shown: number[] = [];
   private readonly items = new Map<number, BannerItem>();
@@ -84,9 +86,11 @@ export class AlarmsBanner {
       try {
         do {
           this.again = false;
-          const page = await get<AlarmPage>(`/alarms?session_id=${this.sessionId}&unacknowledged=true&limit=${LOADED}`);
+          const query = `session_id=${this.sessionId}&unacknowledged=true&urgent_first=true&limit=${LOADED}`;
+          const page = await get<AlarmPage>(`/alarms?${query}`);
           this.total = page.count;
           this.totals = page.totals;
+          this.newestId = page.totals.newest_id;
           this.render(bannerAlarms(page.data as (Alarm & AlarmLike)[]));
         } while (this.again);
       } catch (error) {
@@ -127,7 +131,7 @@ export class AlarmsBanner {
     this.ackAll.hidden = total < 2 || !canAck;
     this.ackAll.textContent = `Acknowledge all ${total}`;
     this.element.dataset["count"] = String(total);
-    const more = total > order.length ? ` (the ${order.length} most recent listed)` : "";
+    const more = total > order.length ? ` (the ${order.length} most urgent listed)` : "";
     const summary = `${summaryLine(total, this.totals)}${more}`;
     if (this.summary.textContent !== summary) this.summary.textContent = summary;
     const bannerClass = `alarm-banner worst-${bannerWorst(this.totals, order)}`;
@@ -160,11 +164,13 @@ export class AlarmsBanner {
     this.more.setAttribute("aria-expanded", String(this.unfolded));
   }
 
-  /** Acknowledges every unacknowledged condition of the session in one request, up to the newest one listed (one
-   * raised meanwhile is not acknowledged unseen). */
+  /** Acknowledges every unacknowledged condition of the session in one request, up to the newest one counted at the
+   * last load (one raised meanwhile is not acknowledged unseen). */
   private async acknowledgeAll(): Promise<void> {
-    this.ackAll.disabled = true;
     const ids = [...this.shown];
+    const maxId = this.newestId ?? Math.max(0, ...ids);
+    if (maxId === 0) return;
+    this.ackAll.disabled = true;
     for (const id of ids) {
       this.pending.add(id);
       const ack = this.items.get(id)?.ack;
@@ -172,7 +178,7 @@ export class AlarmsBanner {
     }
     let failed: string | null = null;
     try {
-      await post<Acknowledged>("/alarms/ack", { session_id: this.sessionId, max_id: Math.max(...ids) });
+      await post<Acknowledged>("/alarms/ack", { session_id: this.sessionId, max_id: maxId });
     } catch (error) {
       failed = (error as Error).message;
     }
