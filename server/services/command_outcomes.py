@@ -41,7 +41,7 @@ logger = logging.getLogger(__name__)
 Event = dict[str, Any]
 READBACK_TOLERANCE = 1e-3
 """A read-back equals a request within the device's resolution (1 per mille, 1 ms)."""
-UNREQUESTED_SETTINGS_ALARM_CODE = 0xFF20
+UNREQUESTED_SETTINGS_ALARM_CODE = 0xFF22
 """Server alarm: the device runs settings, or walks, as nobody on the server asked."""
 STOP_NOT_CONFIRMED_ALARM_CODE = 0xFF21
 """Server alarm: the device did not confirm a STOP; it is being sent again."""

@@ -1,7 +1,7 @@
 """Commands with deadlines and outcomes; sessions that show what the device reports it does.
 
-Revision ID: 0003
-Revises: 0002
+Revision ID: 0004
+Revises: 0003
 Create Date: 2026-12-18 14:30:00.000000
 
 Existing ACKED commands become APPLIED: the old outbox marked a command ACKED on any answer, and no record
@@ -15,8 +15,8 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
-revision: str = "0003"
-down_revision: str | None = "0002"
+revision: str = "0004"
+down_revision: str | None = "0003"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
