@@ -21,6 +21,22 @@ class AccountLockedError(ServerError):
         self.retry_after_s = retry_after_s
 
 
+class RateLimitedError(ServerError):
+    """A user made more expensive requests than their rate limit allows; retry after ``retry_after_s``."""
+
+    def __init__(self, message: str, retry_after_s: float) -> None:
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
+class ServerBusyError(ServerError):
+    """The queue of expensive requests is full (or closed); retry after ``retry_after_s``."""
+
+    def __init__(self, message: str, retry_after_s: float) -> None:
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
 class PermissionDeniedError(ServerError):
     """The user is authenticated but their role does not allow the action."""
 

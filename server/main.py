@@ -28,6 +28,7 @@ from server.api.routes import (
 )
 from server.core.clock import Clock, utc_now
 from server.core.config import API_V1_PREFIX, Settings
+from server.core.heavy_work import HeavyWork
 from server.dashboard import mount_dashboard
 from server.db.database import open_database
 from server.device_link import routes as device_link
@@ -81,8 +82,9 @@ def create_app(
     Returns:
         The app; ``app.state`` holds ``settings``, ``engine``, ``session_factory``, ``clock``,
         ``command_sink_factory``, ``hub`` (the ``TelemetryHub``), ``device_links`` (``LinkSupervisor``),
-        ``recordings`` (``RecordingService``: session recordings and reports) and ``viewer3d``
-        (``Viewer3D``: one Viser scene of the orthosis per session, started on first use).
+        ``recordings`` (``RecordingService``: session recordings and reports), ``viewer3d``
+        (``Viewer3D``: one Viser scene of the orthosis per session, started on first use) and
+        ``heavy_work`` (``HeavyWork``: the bounded executor of the expensive requests).
     """
     settings = settings or Settings()
     database = open_database(settings)
@@ -93,6 +95,7 @@ def create_app(
         _app.state.recordings.recover_after_restart(_app.state.session_factory, clock)
         yield
         # On a worker thread: this loop must keep serving the relays while Viser closes their sockets.
+        _app.state.heavy_work.close()
         await run_in_threadpool(_app.state.viewer3d.close)
         _app.state.recordings.close_all()
         _app.state.device_links.close()
@@ -105,6 +108,12 @@ def create_app(
     app.state.clock = clock
     app.state.command_sink_factory = command_sink_factory
     app.state.hub = TelemetryHub()
+    app.state.heavy_work = HeavyWork(
+        settings.heavy_workers,
+        settings.heavy_queue_depth,
+        settings.heavy_user_rate_per_min,
+        settings.heavy_user_burst,
+    )
     factory = database.session_factory
     app.state.viewer3d = Viewer3D(app.state.hub, session_states=lambda ids: session_states(factory, ids))
     app.state.device_links = LinkSupervisor(

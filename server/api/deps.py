@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 
 from server.core.clock import Clock
 from server.core.config import DEVICE_TOKEN_HEADER, SESSION_COOKIE_NAME, Settings
+from server.core.heavy_work import HeavyWork
 from server.db.models import Device, Role, User
 from server.errors import NotAuthenticatedError, PermissionDeniedError
 from server.services import accounts, devices
@@ -50,9 +51,16 @@ def get_settings(request: Request) -> Settings:
     return settings
 
 
+def get_heavy_work(request: Request) -> HeavyWork:
+    """The app's executor of expensive requests (``server.core.heavy_work``)."""
+    heavy: HeavyWork = request.app.state.heavy_work
+    return heavy
+
+
 SessionDep = Annotated[Session, Depends(get_db)]
 ClockDep = Annotated[Clock, Depends(get_clock)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+HeavyWorkDep = Annotated[HeavyWork, Depends(get_heavy_work)]
 
 
 def get_token(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -17,6 +18,8 @@ from server.errors import (
     NotAuthenticatedError,
     NotFoundError,
     PermissionDeniedError,
+    RateLimitedError,
+    ServerBusyError,
     ServerError,
 )
 
@@ -25,6 +28,8 @@ logger = logging.getLogger(__name__)
 _STATUS = (
     (NotAuthenticatedError, 401),
     (AccountLockedError, 429),
+    (RateLimitedError, 429),
+    (ServerBusyError, 503),
     (PermissionDeniedError, 403),
     (NotFoundError, 404),
     (ConflictError, 409),
@@ -46,8 +51,8 @@ def _server_error(_request: Request, error: Exception) -> JSONResponse:
     for kind, status in _STATUS:
         if isinstance(error, kind):
             headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
-            if isinstance(error, AccountLockedError):
-                headers = {"Retry-After": str(max(1, round(error.retry_after_s)))}
+            if isinstance(error, AccountLockedError | RateLimitedError | ServerBusyError):
+                headers = {"Retry-After": str(max(1, math.ceil(error.retry_after_s)))}
             return JSONResponse({"detail": str(error)}, status_code=status, headers=headers)
     return _unexpected(_request, error)
 
@@ -70,7 +75,7 @@ def _unexpected(request: Request, error: Exception) -> JSONResponse:
 
 
 def install_error_handlers(app: FastAPI) -> None:
-    """Registers the handlers: domain errors → 401/403/404/409/422/429, validation → 422 with bounds."""
+    """Registers the handlers: domain errors → 401/403/404/409/422/429/503, validation → 422 with bounds."""
     app.add_exception_handler(ServerError, _server_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(Exception, _unexpected)

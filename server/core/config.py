@@ -33,6 +33,16 @@ class Settings(BaseSettings):
         link_lost_timeout_s: silence after which a device is LOST and the "device link silent" alarm is
             raised, in s; must exceed ``link_keepalive_s`` (the default is 3 missed pings). The bridge
             uses the same value to give up on a silent server.
+        heavy_workers: expensive requests (optimiser, report, MCAP export, 3D scenes) that run at once,
+            on threads of their own (``server.core.heavy_work``).
+        heavy_queue_depth: expensive requests that may wait for a worker; one more is answered 503.
+        heavy_user_rate_per_min: expensive requests a user gets back per minute (past the burst: 429).
+        heavy_user_burst: expensive requests a user may make at once.
+        login_check_s: how often an open browser WebSocket (live stream, 3D view) checks that its login is
+            still valid, in s; it is closed (1008) within about this long of a logout, a disabled account
+            or an expired token.
+        viewer3d_sockets_per_user: 3D-view WebSockets one user may hold open at once (over all sessions),
+            so that one user cannot keep every scene watched.
     """
 
     model_config = SettingsConfigDict(env_prefix="COWALK_", extra="ignore")
@@ -48,6 +58,12 @@ class Settings(BaseSettings):
     web_dir: Path = DEFAULT_WEB_DIR
     link_keepalive_s: float = Field(default=1.0, gt=0, le=60)
     link_lost_timeout_s: float = Field(default=3.0, gt=0, le=600)
+    heavy_workers: int = Field(default=2, ge=1, le=64)
+    heavy_queue_depth: int = Field(default=8, ge=0, le=10_000)
+    heavy_user_rate_per_min: float = Field(default=30.0, gt=0)
+    heavy_user_burst: int = Field(default=10, ge=1)
+    login_check_s: float = Field(default=1.0, gt=0, le=60)
+    viewer3d_sockets_per_user: int = Field(default=2, ge=1)
 
     @model_validator(mode="after")
     def _lost_timeout_exceeds_keepalive(self) -> Settings:

@@ -40,7 +40,7 @@ Fraction = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 
 
 class ErrorPublic(BaseModel):
-    """Error body of 400, 401, 403, 404, 409 and 429 responses."""
+    """Error body of 400, 401, 403, 404, 409, 429 and 503 responses."""
 
     detail: str = Field(description="What was expected and what arrived.")
 
@@ -69,3 +69,20 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     422: {"model": ValidationErrorPublic, "description": "A field outside its bound"},
 }
 """Documented on every route, so clients (and the fuzzer) know every answer's shape."""
+
+_RETRY_AFTER = {
+    "Retry-After": {"description": "Seconds to wait before trying again.", "schema": {"type": "integer"}}
+}
+HEAVY_RESPONSES: dict[int | str, dict[str, Any]] = {
+    429: {
+        "model": ErrorPublic,
+        "description": "Too many expensive requests from this user lately",
+        "headers": _RETRY_AFTER,
+    },
+    503: {
+        "model": ErrorPublic,
+        "description": "The queue of expensive requests is full",
+        "headers": _RETRY_AFTER,
+    },
+}
+"""Documented on the routes that run on the heavy-work executor (``server.core.heavy_work``)."""

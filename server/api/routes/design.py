@@ -29,7 +29,8 @@ from cowalk.pulley_ratio import (
     evaluate,
     optimize,
 )
-from server.api.deps import CurrentUser
+from server.api.deps import CurrentUser, HeavyWorkDep
+from server.schemas.common import HEAVY_RESPONSES
 from server.schemas.design import (
     AssistFraction,
     BodyMassKg,
@@ -158,9 +159,10 @@ def pulley_ratio_design(
     )
 
 
-@router.get("/pulley-ratio")
-def read_pulley_ratio_design(
-    _user: CurrentUser,
+@router.get("/pulley-ratio", responses=HEAVY_RESPONSES)
+async def read_pulley_ratio_design(
+    user: CurrentUser,
+    heavy: HeavyWorkDep,
     tau_lim_nm: Annotated[TauLimNm, Query()] = PULLEY_TORQUE_LIMIT_NM,
     qdot_lim_rad_s: Annotated[QdotLimRadS, Query()] = PULLEY_SPEED_LIMIT_RAD_S,
     body_mass_kg: Annotated[BodyMassKg, Query()] = DESIGN_MASS_KG,
@@ -168,5 +170,8 @@ def read_pulley_ratio_design(
 ) -> PulleyRatioDesignPublic:
     """J(γa, γb) on an 80 × 80 grid and 50 × 50 around the optimum, J* and its optimal region, the
     tie-broken choice and the loads of the chosen, built (1.86, 0.64) and paper (1.88, 0.67) ratios
-    (any logged-in role)."""
-    return pulley_ratio_design(tau_lim_nm, qdot_lim_rad_s, body_mass_kg, assist_fraction)
+    (any logged-in role; computed on the heavy-work executor: 429 past the user's rate limit, 503 when
+    its queue is full)."""
+    return await heavy.run(
+        pulley_ratio_design, tau_lim_nm, qdot_lim_rad_s, body_mass_kg, assist_fraction, user_id=user.id
+    )

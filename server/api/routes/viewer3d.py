@@ -6,8 +6,8 @@
   document (HTML and assets).
 * WebSocket ``/viewer3d/sessions/{id}`` (where Viser's client connects: the page URL without its trailing
   slash): refused before ``accept`` with 1008 for a foreign ``Origin``, a missing/invalid login token or an
-  unknown session (1013 when every scene the server keeps is watched), then relayed to that session's
-  loopback Viser server (``server.viewer3d.proxy``).
+  unknown session (1013 when every scene the server keeps is watched or the heavy-work queue is full),
+  then relayed to that session's loopback Viser server (``server.viewer3d.proxy``).
 * ``POST /viewer3d/follow`` {session_id}: starts (or keeps) the session's scene, following its device live
   unless the session is STOPPED; answers the ``url`` of its page (any logged-in role).
 * ``POST /viewer3d/replay`` {session_id}: the session's own scene replays its recording at the recorded
@@ -31,12 +31,13 @@ from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
-from server.api.deps import CurrentUser, SessionDep
+from server.api.deps import CurrentUser, HeavyWorkDep, SessionDep
+from server.core.heavy_work import HeavyWork
 from server.db.models import SessionState, TherapySession
-from server.errors import ConflictError, NotFoundError, PermissionDeniedError
+from server.errors import ConflictError, NotFoundError, PermissionDeniedError, ServerBusyError
 from server.live.access import login_token, origin_allowed
 from server.recording.service import RecordingService
-from server.schemas.common import MAX_ID
+from server.schemas.common import HEAVY_RESPONSES, MAX_ID
 from server.viewer3d.access import SceneTarget, socket_target
 from server.viewer3d.proxy import client_file, relay
 from server.viewer3d.recorded import recorded_motion
@@ -118,14 +119,9 @@ def _target(db: Session, session_id: int) -> SceneTarget:
     return SceneTarget.of(session)
 
 
-@router.post("/follow", response_model=FollowPublic)
-def follow_session(body: FollowRequest, request: Request, _user: CurrentUser, db: SessionDep) -> FollowPublic:
-    """Starts the session's own 3D scene, following its device unless it STOPPED (any logged-in role).
-
-    409: every scene the server keeps is watched by a browser, or the server is shutting down.
-    """
-    _check_origin(request)
-    target = _target(db, body.session_id)
+def _follow_job(request: Request, db: Session, session_id: int) -> FollowPublic:
+    """Starts (or keeps) the session's scene (blocking: a heavy-work job; Viser takes a while to start)."""
+    target = _target(db, session_id)
     _viewer(request).follow(target.session_id, target.device_id, target.state)
     return FollowPublic(
         session_id=target.session_id,
@@ -135,16 +131,22 @@ def follow_session(body: FollowRequest, request: Request, _user: CurrentUser, db
     )
 
 
-@router.post("/replay", response_model=ReplayPublic)
-def replay_session(body: ReplayRequest, request: Request, _user: CurrentUser, db: SessionDep) -> ReplayPublic:
-    """Replays a session's recording in its own 3D scene at its recorded pace (any logged-in role).
+@router.post("/follow", response_model=FollowPublic, responses=HEAVY_RESPONSES)
+async def follow_session(
+    body: FollowRequest, request: Request, user: CurrentUser, db: SessionDep, heavy: HeavyWorkDep
+) -> FollowPublic:
+    """Starts the session's own 3D scene, following its device unless it STOPPED (any logged-in role).
 
-    404: unknown session or no recording; 409: the session is RUNNING (or PAUSED: still recorded), its
-    recording holds no samples, every scene the server keeps is watched, or the server is shutting down.
-    A recording cut short by a crash is recovered first.
+    409: every scene the server keeps is watched by a browser, or the server is shutting down. Started on
+    the heavy-work executor: 429 past the user's rate limit, 503 when its queue is full.
     """
     _check_origin(request)
-    target = _target(db, body.session_id)
+    return await heavy.run(_follow_job, request, db, body.session_id, user_id=user.id)
+
+
+def _replay_job(request: Request, db: Session, session_id: int) -> ReplayPublic:
+    """Loads the recording and replays it (blocking: a heavy-work job; a long recording parses for s)."""
+    target = _target(db, session_id)
     if target.state is SessionState.RUNNING:
         raise ConflictError(f"session {target.session_id} is RUNNING: stop it to replay its recording")
     recordings: RecordingService = request.app.state.recordings
@@ -158,6 +160,21 @@ def replay_session(body: ReplayRequest, request: Request, _user: CurrentUser, db
         duration_s=round(replay.duration_s, 3),
         url=_page_url(request, target.session_id),
     )
+
+
+@router.post("/replay", response_model=ReplayPublic, responses=HEAVY_RESPONSES)
+async def replay_session(
+    body: ReplayRequest, request: Request, user: CurrentUser, db: SessionDep, heavy: HeavyWorkDep
+) -> ReplayPublic:
+    """Replays a session's recording in its own 3D scene at its recorded pace (any logged-in role).
+
+    404: unknown session or no recording; 409: the session is RUNNING (or PAUSED: still recorded), its
+    recording holds no samples, every scene the server keeps is watched, or the server is shutting down.
+    A recording cut short by a crash is recovered first. Loaded on the heavy-work executor: 429 past the
+    user's rate limit, 503 when its queue is full.
+    """
+    _check_origin(request)
+    return await heavy.run(_replay_job, request, db, body.session_id, user_id=user.id)
 
 
 @router.get("", include_in_schema=False)
@@ -174,22 +191,32 @@ def client_root(request: Request, session_id: SessionIdPath, _user: CurrentUser)
     return RedirectResponse(str(request.url.replace(path=request.url.path + "/")))
 
 
+def _page_job(request: Request, db: Session, session_id: int) -> None:
+    """Starts (or keeps) the session's scene for its page (blocking: a heavy-work job)."""
+    target = _target(db, session_id)
+    _viewer(request).follow(target.session_id, target.device_id, target.state)
+
+
 @router.get("/sessions/{session_id}/{path:path}", include_in_schema=False, name=PAGE_ROUTE)
-def client_asset(
+async def client_asset(
     request: Request,
     session_id: SessionIdPath,
     path: Annotated[str, Path()],
-    _user: CurrentUser,
+    user: CurrentUser,
     db: SessionDep,
+    heavy: HeavyWorkDep,
 ) -> Response:
-    """Viser's client page (``/viewer3d/sessions/{id}/``) and its assets; the page starts the scene."""
+    """Viser's client page (``/viewer3d/sessions/{id}/``) and its assets; the page starts the scene (on the
+    heavy-work executor)."""
     _check_origin(request)
-    target = _target(db, session_id)
+    page = path in ("", "index.html")
+    if page:
+        await heavy.run(_page_job, request, db, session_id, user_id=user.id)
+    else:
+        await run_in_threadpool(_target, db, session_id)
     found = client_file(path)
     if found is None:
         raise NotFoundError("viewer3d file", path)
-    if path in ("", "index.html"):
-        _viewer(request).follow(target.session_id, target.device_id, target.state)
     content, media_type = found
     return Response(content, media_type=media_type, headers={"Cache-Control": "private, max-age=300"})
 
@@ -209,9 +236,10 @@ async def viewer_socket(websocket: WebSocket, session_id: SessionIdPath) -> None
         await websocket.close(code=CLOSE_POLICY, reason=target[:120])
         return
     viewer = _viewer(websocket)
+    heavy: HeavyWork = state.heavy_work
     try:
-        scene = await run_in_threadpool(viewer.attach, target.session_id, target.device_id, target.state)
-    except (TooManyScenesError, ViewerClosedError) as error:
+        scene = await heavy.run(viewer.attach, target.session_id, target.device_id, target.state)
+    except (TooManyScenesError, ViewerClosedError, ServerBusyError) as error:
         await websocket.close(code=CLOSE_TRY_AGAIN_LATER, reason=str(error)[:120])
         return
     try:

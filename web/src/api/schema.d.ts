@@ -135,7 +135,8 @@ export interface paths {
          * Read Pulley Ratio Design
          * @description J(γa, γb) on an 80 × 80 grid and 50 × 50 around the optimum, J* and its optimal region, the
          *     tie-broken choice and the loads of the chosen, built (1.86, 0.64) and paper (1.88, 0.67) ratios
-         *     (any logged-in role).
+         *     (any logged-in role; computed on the heavy-work executor: 429 past the user's rate limit, 503 when
+         *     its queue is full).
          */
         get: operations["read_pulley_ratio_design_api_v1_design_pulley_ratio_get"];
         put?: never;
@@ -392,7 +393,8 @@ export interface paths {
         /**
          * Export Session
          * @description The session's recording as ``session-<id>.mcap`` (404 without one; 409 while it is still written:
-         *     the summary and footer that make it seekable come when the session stops).
+         *     the summary and footer that make it seekable come when the session stops; opened on the heavy-work
+         *     executor: 429 past the user's rate limit, 503 when its queue is full).
          */
         get: operations["export_session_api_v1_sessions__session_id__export_get"];
         put?: never;
@@ -433,7 +435,8 @@ export interface paths {
         /**
          * Read Report
          * @description Mean ± sd over strides per joint and pulley, torque-speed covariance, RMS errors and peaks against
-         *     the actuator limits (404 for a session never recorded; 409 before each leg has a complete stride).
+         *     the actuator limits (404 for a session never recorded; 409 before each leg has a complete stride;
+         *     computed on the heavy-work executor: 429 past the user's rate limit, 503 when its queue is full).
          */
         get: operations["read_report_api_v1_sessions__session_id__report_get"];
         put?: never;
@@ -672,7 +675,8 @@ export interface paths {
          * Follow Session
          * @description Starts the session's own 3D scene, following its device unless it STOPPED (any logged-in role).
          *
-         *     409: every scene the server keeps is watched by a browser, or the server is shutting down.
+         *     409: every scene the server keeps is watched by a browser, or the server is shutting down. Started on
+         *     the heavy-work executor: 429 past the user's rate limit, 503 when its queue is full.
          */
         post: operations["follow_session_api_v1_viewer3d_follow_post"];
         delete?: never;
@@ -696,7 +700,8 @@ export interface paths {
          *
          *     404: unknown session or no recording; 409: the session is RUNNING (or PAUSED: still recorded), its
          *     recording holds no samples, every scene the server keeps is watched, or the server is shutting down.
-         *     A recording cut short by a crash is recovered first.
+         *     A recording cut short by a crash is recovered first. Loaded on the heavy-work executor: 429 past the
+         *     user's rate limit, 503 when its queue is full.
          */
         post: operations["replay_session_api_v1_viewer3d_replay_post"];
         delete?: never;
@@ -1022,7 +1027,7 @@ export interface components {
         };
         /**
          * ErrorPublic
-         * @description Error body of 400, 401, 403, 404, 409 and 429 responses.
+         * @description Error body of 400, 401, 403, 404, 409, 429 and 503 responses.
          */
         ErrorPublic: {
             /**
@@ -2260,6 +2265,28 @@ export interface operations {
                     "application/json": components["schemas"]["ValidationErrorPublic"];
                 };
             };
+            /** @description Too many expensive requests from this user lately */
+            429: {
+                headers: {
+                    /** @description Seconds to wait before trying again. */
+                    "Retry-After"?: number;
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description The queue of expensive requests is full */
+            503: {
+                headers: {
+                    /** @description Seconds to wait before trying again. */
+                    "Retry-After"?: number;
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
         };
     };
     list_devices_api_v1_devices_get: {
@@ -3494,6 +3521,28 @@ export interface operations {
                     "application/json": components["schemas"]["ValidationErrorPublic"];
                 };
             };
+            /** @description Too many expensive requests from this user lately */
+            429: {
+                headers: {
+                    /** @description Seconds to wait before trying again. */
+                    "Retry-After"?: number;
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description The queue of expensive requests is full */
+            503: {
+                headers: {
+                    /** @description Seconds to wait before trying again. */
+                    "Retry-After"?: number;
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
         };
     };
     pause_session_api_v1_sessions__session_id__pause_post: {
@@ -3644,6 +3693,28 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["ValidationErrorPublic"];
+                };
+            };
+            /** @description Too many expensive requests from this user lately */
+            429: {
+                headers: {
+                    /** @description Seconds to wait before trying again. */
+                    "Retry-After"?: number;
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description The queue of expensive requests is full */
+            503: {
+                headers: {
+                    /** @description Seconds to wait before trying again. */
+                    "Retry-After"?: number;
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
                 };
             };
         };
@@ -4649,6 +4720,28 @@ export interface operations {
                     "application/json": components["schemas"]["ValidationErrorPublic"];
                 };
             };
+            /** @description Too many expensive requests from this user lately */
+            429: {
+                headers: {
+                    /** @description Seconds to wait before trying again. */
+                    "Retry-After"?: number;
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description The queue of expensive requests is full */
+            503: {
+                headers: {
+                    /** @description Seconds to wait before trying again. */
+                    "Retry-After"?: number;
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
         };
     };
     replay_session_api_v1_viewer3d_replay_post: {
@@ -4725,6 +4818,28 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["ValidationErrorPublic"];
+                };
+            };
+            /** @description Too many expensive requests from this user lately */
+            429: {
+                headers: {
+                    /** @description Seconds to wait before trying again. */
+                    "Retry-After"?: number;
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
+                };
+            };
+            /** @description The queue of expensive requests is full */
+            503: {
+                headers: {
+                    /** @description Seconds to wait before trying again. */
+                    "Retry-After"?: number;
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorPublic"];
                 };
             };
         };
