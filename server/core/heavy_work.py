@@ -130,10 +130,9 @@ class HeavyWork:
         self.capacity = workers + queue_depth
         """Jobs admitted at once (running and waiting)."""
         self.rate_limit = UserRateLimit(user_rate_per_min, user_burst, clock)
-        self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="heavy-work")
         self._lock = threading.Lock()
+        self._executor: ThreadPoolExecutor | None = None
         self._admitted = 0
-        self._closed = False
 
     @property
     def in_flight(self) -> int:
@@ -148,11 +147,9 @@ class HeavyWork:
             The job's future.
 
         Raises:
-            ServerBusyError: ``capacity`` jobs are admitted already, or the executor is closed.
+            ServerBusyError: ``capacity`` jobs are admitted already.
         """
         with self._lock:
-            if self._closed:
-                raise ServerBusyError("the server is shutting down", BUSY_RETRY_AFTER_S)
             if self._admitted >= self.capacity:
                 raise ServerBusyError(
                     f"the server is busy: {self._admitted} expensive requests are running or waiting, the "
@@ -160,8 +157,9 @@ class HeavyWork:
                     BUSY_RETRY_AFTER_S,
                 )
             self._admitted += 1
+            executor = self._running_executor()
         try:
-            future = self._executor.submit(fn, *args)
+            future = executor.submit(fn, *args)
         except BaseException:
             self._release(None)
             raise
@@ -197,10 +195,20 @@ class HeavyWork:
         The step waits behind the queue like any job but is never refused: a download that was let in is
         not cut halfway.
         """
-        return await _finished(self._executor.submit(fn, *args))
+        with self._lock:
+            executor = self._running_executor()
+        return await _finished(executor.submit(fn, *args))
+
+    def _running_executor(self) -> ThreadPoolExecutor:
+        """The workers, started on first use (call with ``_lock`` held)."""
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="heavy-work")
+        return self._executor
 
     def close(self) -> None:
-        """Refuses new jobs and drops those still waiting (running ones finish on their own)."""
+        """Drops the jobs still waiting and lets the workers end with the running ones (the app's shutdown;
+        a job submitted later starts new workers)."""
         with self._lock:
-            self._closed = True
-        self._executor.shutdown(wait=False, cancel_futures=True)
+            executor, self._executor = self._executor, None
+        if executor is not None:
+            executor.shutdown(wait=False, cancel_futures=True)

@@ -219,5 +219,7 @@ def test_the_executor_admits_workers_plus_queue_depth_and_frees_a_slot_when_a_jo
         gate.set()
     assert waiting.cancelled() and running.result(timeout=10) is True
     _wait_until(lambda: heavy.in_flight == 0, "closing kept the dropped job's slot")
-    with pytest.raises(ServerBusyError, match="shutting down"):
-        heavy.submit(lambda: None)
+    try:
+        assert heavy.submit(lambda: "after").result(timeout=10) == "after"  # new workers
+    finally:
+        heavy.close()
