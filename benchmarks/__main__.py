@@ -14,10 +14,19 @@ from benchmarks import (  # noqa: E402
     bench_pulley_ratio,
     bench_recording,
     bench_simulator,
+    bench_stop_under_load,
     bench_web,
 )
 
-BENCHMARKS = (bench_pulley_ratio, bench_simulator, bench_bridge, bench_recording, bench_ingest, bench_web)
+BENCHMARKS = (
+    bench_pulley_ratio,
+    bench_simulator,
+    bench_bridge,
+    bench_recording,
+    bench_ingest,
+    bench_stop_under_load,
+    bench_web,
+)
 
 
 def main() -> None:

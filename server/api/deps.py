@@ -51,8 +51,8 @@ def get_settings(request: Request) -> Settings:
     return settings
 
 
-def get_heavy_work(request: Request) -> HeavyWork:
-    """The app's executor of expensive requests (``server.core.heavy_work``)."""
+async def get_heavy_work(request: Request) -> HeavyWork:
+    """The app's executor of expensive requests (``server.core.heavy_work``; async: no thread needed)."""
     heavy: HeavyWork = request.app.state.heavy_work
     return heavy
 
@@ -83,8 +83,15 @@ TokenDep = Annotated[str, Depends(get_token)]
 
 
 def get_current_user(db: SessionDep, clock: ClockDep, token: TokenDep) -> User:
-    """The logged-in user (any role)."""
-    return accounts.authenticate(db, clock, token)
+    """The logged-in user (any role).
+
+    The check's read transaction ends here, so the request holds no pooled database connection while it
+    waits for what comes next (a worker thread, the heavy-work queue): requests that hold connections while
+    waiting for threads, and threads waiting for connections, would deadlock until the pool times out.
+    """
+    user = accounts.authenticate(db, clock, token)
+    db.commit()  # nothing is pending: this only gives the connection back (objects stay loaded)
+    return user
 
 
 CurrentUser = Annotated[User, Depends(get_current_user)]

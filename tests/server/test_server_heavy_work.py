@@ -101,6 +101,8 @@ def test_stop_answers_while_heavy_requests_fill_the_queue_and_excess_ones_get_50
         # Distinct parameters: none is answered from the cache; each waits in the queue behind the blockers.
         queued = [senders.submit(_design, client, viewer_headers, 30.0 + i) for i in range(QUEUE_DEPTH)]
         _wait_until(lambda: heavy.in_flight == WORKERS + QUEUE_DEPTH, "the heavy requests were not queued")
+        # Waiting for their turn, they hold no database connection either (the pool STOP needs as well).
+        assert app.state.engine.pool.checkedout() == 0
 
         for tau_lim_nm in (40.0, 41.0):
             refused = _design(client, viewer_headers, tau_lim_nm)
