@@ -115,7 +115,11 @@ def create_app(
         settings.heavy_user_burst,
     )
     factory = database.session_factory
-    app.state.viewer3d = Viewer3D(app.state.hub, session_states=lambda ids: session_states(factory, ids))
+    app.state.viewer3d = Viewer3D(
+        app.state.hub,
+        session_states=lambda ids: session_states(factory, ids),
+        sockets_per_user=settings.viewer3d_sockets_per_user,
+    )
     app.state.device_links = LinkSupervisor(
         app.state.hub,
         database.session_factory,

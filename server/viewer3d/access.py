@@ -31,23 +31,23 @@ class SceneTarget:
 
 def socket_target(
     factory: sessionmaker[Session], clock: Clock, token: str | None, session_id: int
-) -> SceneTarget | str:
+) -> tuple[int, SceneTarget] | str:
     """Checks the login token and finds the session (blocking: run it on a worker thread).
 
     Returns:
-        What the session's scene shows, or the reason for refusing.
+        ``(user_id, what the session's scene shows)``, or the reason for refusing.
     """
     if not token:
         return "not authenticated: log in first"
     with factory() as db:
         try:
-            accounts.authenticate(db, clock, token)
+            user = accounts.authenticate(db, clock, token)
         except NotAuthenticatedError as error:
             return str(error)
         session = db.get(TherapySession, session_id)
         if session is None:
             return f"session {session_id} not found"
-        return SceneTarget.of(session)
+        return user.id, SceneTarget.of(session)
 
 
 def session_states(factory: sessionmaker[Session], session_ids: Collection[int]) -> dict[int, SessionState]:

@@ -39,6 +39,7 @@ from server.viewer3d.poses import (
     SegmentLengths,
     orthosis_poses,
 )
+from server.viewer3d.quota import SOCKETS_PER_USER, SocketQuota
 from server.viewer3d.recorded import RecordedMotion
 
 logger = logging.getLogger(__name__)
@@ -438,13 +439,15 @@ class Viewer3D:
     and every ``sweep_s`` with ``session_states``), and replays only its own session's recording; browsers
     reach it through ``attach``/``detach``. ``sweep`` (run every ``sweep_s`` on a thread of its own once a
     scene runs) closes scenes no browser watched for ``idle_s`` (``server.viewer3d.lifetime``), and those of
-    sessions that no longer exist; at most ``max_scenes`` run.
+    sessions that no longer exist; at most ``max_scenes`` run, and one user's browsers hold at most
+    ``sockets_per_user`` of them (``server.viewer3d.quota``), so that one user cannot keep them all watched.
 
     Args:
         hub: the app's telemetry hub.
         session_states: how to look up session states (None: only the states passed in are known).
         idle_s: how long a scene no browser watches is kept, s.
         max_scenes: how many scenes may run at once.
+        sockets_per_user: browser sockets one user may have attached at once (over all sessions).
         sweep_s: how often the sweeper runs, s (None: never on its own; call ``sweep``).
         clock: monotonic clock in s (tests move their own).
     """
@@ -456,6 +459,7 @@ class Viewer3D:
         session_states: SessionStates | None = None,
         idle_s: float = IDLE_S,
         max_scenes: int = MAX_SCENES,
+        sockets_per_user: int = SOCKETS_PER_USER,
         sweep_s: float | None = SWEEP_S,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -465,6 +469,8 @@ class Viewer3D:
         self._session_states = session_states
         self._idle_s = idle_s
         self._max_scenes = max_scenes
+        self.quota = SocketQuota(sockets_per_user)
+        """Browser sockets per user (``attach`` with a ``user_id`` takes one, ``detach`` gives it back)."""
         self._sweep_s = sweep_s
         self._clock = clock
         self._lock = threading.Lock()
@@ -537,16 +543,34 @@ class Viewer3D:
         )
         return replay
 
-    def attach(self, session_id: int, device_id: int, state: SessionState) -> OrthosisScene:
+    def attach(
+        self, session_id: int, device_id: int, state: SessionState, user_id: int | None = None
+    ) -> OrthosisScene:
         """A browser connects to the session's scene (started if needed): it is not closed until ``detach``.
 
+        Args:
+            session_id: the session.
+            device_id: its device.
+            state: its state.
+            user_id: whose browser it is (counted against ``sockets_per_user``); None: not counted.
+
         Raises:
+            TooManyViewsError: the user has ``sockets_per_user`` browsers attached already.
             TooManyScenesError: ``max_scenes`` run and a browser watches every one.
         """
-        return self._use(session_id, device_id, state, browser=True).scene
+        if user_id is not None:
+            self.quota.take(user_id)
+        try:
+            return self._use(session_id, device_id, state, browser=True).scene
+        except BaseException:
+            if user_id is not None:
+                self.quota.give_back(user_id)
+            raise
 
-    def detach(self, session_id: int, scene: OrthosisScene) -> None:
-        """The browser that ``attach`` gave ``scene`` left."""
+    def detach(self, session_id: int, scene: OrthosisScene, user_id: int | None = None) -> None:
+        """The browser that ``attach`` gave ``scene`` (for ``user_id``) left."""
+        if user_id is not None:
+            self.quota.give_back(user_id)
         with self._lock:
             found = self._open.get(session_id)
             if found is not None and found.scene is scene and found.browsers > 0:

@@ -31,6 +31,7 @@ from server.recording.errors import UnreadableRecordingError
 from server.recording.recorder import SessionInfo, SessionRecorder
 from server.viewer3d.lifetime import SceneUse, idle_scenes, room_for_one
 from server.viewer3d.poses import ANKLE_HEIGHT_M, HIP_HALF_WIDTH_M
+from server.viewer3d.quota import TooManyViewsError
 from server.viewer3d.recorded import NothingToReplayError, RecordedMotion, recorded_motion
 from server.viewer3d.scene import (
     IDLE_S,
@@ -747,3 +748,71 @@ def test_room_is_made_from_the_least_recently_used_unwatched_scenes_only() -> No
     assert room_for_one(uses, max_scenes=1) is None  # only the watched scene 2 could go
     with pytest.raises(ValueError, match="at least 1"):
         room_for_one(uses, max_scenes=0)
+
+
+# --- one user cannot keep every scene watched ----------------------------------------------------------
+
+
+def test_one_user_holds_at_most_their_quota_of_3d_sockets_and_a_new_scene_evicts_an_unwatched_one() -> None:
+    clock = Monotonic()
+    viewer = Viewer3D(TelemetryHub(), clock=clock, max_scenes=3, sockets_per_user=2, sweep_s=None)
+    viewer_user, therapist = 1, 2
+    try:
+        first = viewer.attach(1, 10, SessionState.RUNNING, viewer_user)
+        viewer.attach(2, 20, SessionState.RUNNING, viewer_user)
+        with pytest.raises(TooManyViewsError, match="2 3D views open"):
+            viewer.attach(3, 30, SessionState.RUNNING, viewer_user)
+        assert viewer.sessions == [1, 2] and viewer.quota.held(viewer_user) == 2  # nothing started for it
+        viewer.attach(3, 30, SessionState.RUNNING, therapist)  # another user's view is not refused
+        assert viewer.quota.held(therapist) == 1 and viewer.browsers(3) == 1
+        clock.advance(1.0)
+        viewer.detach(1, first, viewer_user)  # the viewer leaves session 1: its scene is unwatched now
+        assert viewer.quota.held(viewer_user) == 1
+        viewer.attach(4, 40, SessionState.RUNNING, therapist)  # at the cap: the unwatched scene 1 makes room
+        assert viewer.sessions == [2, 3, 4]
+        assert [viewer.browsers(i) for i in (2, 3, 4)] == [1, 1, 1]
+    finally:
+        viewer.close()
+
+
+@pytest.fixture
+def third_session(client: TestClient, admin_headers: Headers, therapist_headers: Headers) -> int:
+    device = register_device(client, admin_headers, serial="CW2-0003")
+    patient = client.post(f"{API}/patients", json=PATIENT, headers=therapist_headers)
+    assert patient.status_code == 201, patient.text
+    return new_session(client, therapist_headers, int(patient.json()["id"]), device.id)
+
+
+def test_a_viewer_holding_old_3d_sockets_cannot_keep_a_therapists_3d_view_out(
+    client: TestClient,
+    app: FastAPI,
+    viewer_headers: Headers,
+    therapist_headers: Headers,
+    ward: Ward,
+    third_session: int,
+) -> None:
+    viewer = Viewer3D(app.state.hub, max_scenes=3, sockets_per_user=2, sweep_s=None)
+    app.state.viewer3d = viewer  # three scenes at most, so that one user's three sockets would fill them
+    browser = _browser_headers(viewer_headers)
+    with client.websocket_connect(_socket(ward.a), headers=browser) as old_a:
+        _receive_names(old_a, "/torso")
+        with client.websocket_connect(_socket(ward.b), headers=browser) as old_b:
+            _receive_names(old_b, "/torso")
+            with (
+                pytest.raises(WebSocketDisconnect) as refused,
+                client.websocket_connect(_socket(third_session), headers=browser),
+            ):
+                pass
+            assert refused.value.code == 1013 and "3D views open" in refused.value.reason
+            assert viewer.sessions == [ward.a, ward.b]
+
+            # The therapist's 3D view of their own session opens and is relayed.
+            followed = client.post(
+                f"{VIEWER}/follow", json={"session_id": third_session}, headers=therapist_headers
+            )
+            assert followed.status_code == 200, followed.text
+            with client.websocket_connect(
+                _socket(third_session), headers=_browser_headers(therapist_headers)
+            ) as theirs:
+                assert "/right_shank" in _receive_names(theirs, "/right_shank")
+                assert [viewer.browsers(i) for i in (ward.a, ward.b, third_session)] == [1, 1, 1]

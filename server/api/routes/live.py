@@ -5,7 +5,9 @@ invalid login token, or an unknown session (see ``server.live.access``). Message
 {session_id, device_id, columns, rate_hz, link}; ``telemetry`` {t, values{column: number|null}} at most
 50 Hz, each the newest sample (a slow client skips frames); events as the device link publishes them
 (``settings_applied``, ``alarm``, ``link``, ``status``, ``command_acked``/``command_failed``) plus
-``stride`` {leg, t}; ``heartbeat`` {server_time_s, link, skipped} every second.
+``stride`` {leg, t}; ``heartbeat`` {server_time_s, link, skipped} every second. Closed with 1008
+("login ended: ...") within about ``Settings.login_check_s`` of a logout, a disabled account or the token's
+expiry (``server.live.login_watch``).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from starlette.websockets import WebSocketDisconnect
 from server.device_link.supervisor import LinkSupervisor
 from server.live.access import login_token, origin_allowed, viewer_device
 from server.live.hub import TelemetryHub
+from server.live.login_watch import login_problem, serve_while_logged_in
 from server.live.stream import serve_viewer
 from server.schemas.common import MAX_ID
 
@@ -38,9 +41,8 @@ async def live_session(websocket: WebSocket, session_id: Annotated[int, Path(ge=
         logger.warning("live stream refused: foreign origin %s", websocket.headers.get("origin"))
         await websocket.close(code=CLOSE_POLICY, reason="origin not allowed")
         return
-    found = await run_in_threadpool(
-        viewer_device, state.session_factory, state.clock, login_token(websocket), session_id
-    )
+    token = login_token(websocket)
+    found = await run_in_threadpool(viewer_device, state.session_factory, state.clock, token, session_id)
     if isinstance(found, str):
         await websocket.close(code=CLOSE_POLICY, reason=found[:120])
         return
@@ -52,8 +54,16 @@ async def live_session(websocket: WebSocket, session_id: Annotated[int, Path(ge=
         link = supervisor.state(device_id)
         return None if link is None else link.value
 
+    def check() -> str | None:
+        return login_problem(state.session_factory, state.clock, token)
+
     await websocket.accept()
     try:
-        await serve_viewer(websocket, hub, device_id, session_id, link_state)
+        await serve_while_logged_in(
+            websocket,
+            serve_viewer(websocket, hub, device_id, session_id, link_state),
+            check,
+            state.settings.login_check_s,
+        )
     except (WebSocketDisconnect, RuntimeError, OSError) as error:
         logger.debug("live viewer of session %s left: %r", session_id, error)

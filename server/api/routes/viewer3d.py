@@ -6,8 +6,10 @@
   document (HTML and assets).
 * WebSocket ``/viewer3d/sessions/{id}`` (where Viser's client connects: the page URL without its trailing
   slash): refused before ``accept`` with 1008 for a foreign ``Origin``, a missing/invalid login token or an
-  unknown session (1013 when every scene the server keeps is watched or the heavy-work queue is full),
-  then relayed to that session's loopback Viser server (``server.viewer3d.proxy``).
+  unknown session (1013 when the user already holds ``Settings.viewer3d_sockets_per_user`` of them, every
+  scene the server keeps is watched or the heavy-work queue is full), then relayed to that session's
+  loopback Viser server (``server.viewer3d.proxy``); closed with 1008 ("login ended: ...") within about
+  ``Settings.login_check_s`` of a logout, a disabled account or the token's expiry.
 * ``POST /viewer3d/follow`` {session_id}: starts (or keeps) the session's scene, following its device live
   unless the session is STOPPED; answers the ``url`` of its page (any logged-in role).
 * ``POST /viewer3d/replay`` {session_id}: the session's own scene replays its recording at the recorded
@@ -36,10 +38,12 @@ from server.core.heavy_work import HeavyWork
 from server.db.models import SessionState, TherapySession
 from server.errors import ConflictError, NotFoundError, PermissionDeniedError, ServerBusyError
 from server.live.access import login_token, origin_allowed
+from server.live.login_watch import login_problem, serve_while_logged_in
 from server.recording.service import RecordingService
 from server.schemas.common import HEAVY_RESPONSES, MAX_ID
 from server.viewer3d.access import SceneTarget, socket_target
 from server.viewer3d.proxy import client_file, relay
+from server.viewer3d.quota import TooManyViewsError
 from server.viewer3d.recorded import recorded_motion
 from server.viewer3d.scene import TooManyScenesError, Viewer3D, ViewerClosedError, shows_live
 
@@ -223,26 +227,32 @@ async def client_asset(
 
 @router.websocket("/sessions/{session_id}")
 async def viewer_socket(websocket: WebSocket, session_id: SessionIdPath) -> None:
-    """Relays the browser's Viser WebSocket to the session's own scene after the Origin and login checks."""
+    """Relays the browser's Viser WebSocket to the session's own scene after the Origin and login checks,
+    while the login stays valid."""
     state = websocket.app.state
     if not origin_allowed(websocket, state.settings.allowed_origins):
         logger.warning("3D viewer socket refused: foreign origin %s", websocket.headers.get("origin"))
         await websocket.close(code=CLOSE_POLICY, reason="origin not allowed")
         return
-    target = await run_in_threadpool(
-        socket_target, state.session_factory, state.clock, login_token(websocket), session_id
-    )
-    if isinstance(target, str):
-        await websocket.close(code=CLOSE_POLICY, reason=target[:120])
+    token = login_token(websocket)
+    found = await run_in_threadpool(socket_target, state.session_factory, state.clock, token, session_id)
+    if isinstance(found, str):
+        await websocket.close(code=CLOSE_POLICY, reason=found[:120])
         return
+    user_id, target = found
     viewer = _viewer(websocket)
     heavy: HeavyWork = state.heavy_work
     try:
-        scene = await heavy.run(viewer.attach, target.session_id, target.device_id, target.state)
-    except (TooManyScenesError, ViewerClosedError, ServerBusyError) as error:
+        scene = await heavy.run(viewer.attach, target.session_id, target.device_id, target.state, user_id)
+    except (TooManyViewsError, TooManyScenesError, ViewerClosedError, ServerBusyError) as error:
         await websocket.close(code=CLOSE_TRY_AGAIN_LATER, reason=str(error)[:120])
         return
+
+    def check() -> str | None:
+        return login_problem(state.session_factory, state.clock, token)
+
     try:
-        await relay(websocket, scene.port)
+        relaying = relay(websocket, scene.port)
+        await serve_while_logged_in(websocket, relaying, check, state.settings.login_check_s)
     finally:
-        viewer.detach(target.session_id, scene)
+        viewer.detach(target.session_id, scene, user_id)
