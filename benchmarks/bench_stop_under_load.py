@@ -1,9 +1,10 @@
 """STOP's latency while 150 pulley-ratio requests with distinct parameters are in flight (issue 16).
 
-uvicorn in a subprocess on 127.0.0.1 (on its own core), 15 viewers sending 10 requests each at once (each
-viewer's burst), then one therapist's ``POST /sessions/{id}/stop``, timed from send to answer. Before the
-heavy-work executor, each such request held one of the 40 default-pool threads STOP's handler needs (61 s
-measured under load, 0.29 s without). The figure is the HTTP answer to STOP (no device is linked here).
+uvicorn in a subprocess on 127.0.0.1 (on its own core), 15 viewers sending 10 requests each at once
+(within each viewer's rate limit), then one therapist's ``POST /sessions/{id}/stop``, timed from send to
+answer. Before the heavy-work executor, each such request held one of the 40 default-pool threads STOP's
+handler needs (61 s measured under load, 0.29 s without). The figure is the HTTP answer to STOP (no
+device is linked here).
 """
 
 from __future__ import annotations

@@ -37,6 +37,8 @@ class Settings(BaseSettings):
             on threads of their own (``server.core.heavy_work``).
         heavy_queue_depth: expensive requests that may wait for a worker; one more is answered 503.
         heavy_user_rate_per_min: expensive requests a user gets back per minute (past the burst: 429).
+            Generous: a report page or script polling a few times a second must not lock its user out of
+            the next page; what it stops is one user keeping the queue full.
         heavy_user_burst: expensive requests a user may make at once.
         login_check_s: how often an open browser WebSocket (live stream, 3D view) checks that its login is
             still valid, in s; it is closed (1008) within about this long of a logout, a disabled account
@@ -60,8 +62,8 @@ class Settings(BaseSettings):
     link_lost_timeout_s: float = Field(default=3.0, gt=0, le=600)
     heavy_workers: int = Field(default=2, ge=1, le=64)
     heavy_queue_depth: int = Field(default=8, ge=0, le=10_000)
-    heavy_user_rate_per_min: float = Field(default=30.0, gt=0)
-    heavy_user_burst: int = Field(default=10, ge=1)
+    heavy_user_rate_per_min: float = Field(default=120.0, gt=0)
+    heavy_user_burst: int = Field(default=30, ge=1)
     login_check_s: float = Field(default=1.0, gt=0, le=60)
     viewer3d_sockets_per_user: int = Field(default=2, ge=1)
 
