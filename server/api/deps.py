@@ -7,7 +7,7 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 from fastapi.security import APIKeyCookie, APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from server.core.clock import Clock
 from server.core.config import DEVICE_TOKEN_HEADER, SESSION_COOKIE_NAME, Settings
@@ -39,13 +39,13 @@ def get_db(request: Request) -> Iterator[Session]:
         db.close()
 
 
-def get_clock(request: Request) -> Clock:
+async def get_clock(request: Request) -> Clock:
     """The app's UTC clock (tests inject one that they move)."""
     clock: Clock = request.app.state.clock
     return clock
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     """The app's settings."""
     settings: Settings = request.app.state.settings
     return settings
@@ -63,7 +63,7 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 HeavyWorkDep = Annotated[HeavyWork, Depends(get_heavy_work)]
 
 
-def get_token(
+async def get_token(
     bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
     cookie: Annotated[str | None, Depends(_cookie)],
 ) -> str:
@@ -95,6 +95,26 @@ def get_current_user(db: SessionDep, clock: ClockDep, token: TokenDep) -> User:
 
 
 CurrentUser = Annotated[User, Depends(get_current_user)]
+
+
+async def get_heavy_user(request: Request, clock: ClockDep, token: TokenDep) -> User:
+    """The logged-in user of an expensive request, checked under the heavy work's own limiter.
+
+    Its own database session, closed before the request waits for its turn; the user's attributes stay
+    loaded (``expire_on_commit=False``).
+    """
+    heavy: HeavyWork = request.app.state.heavy_work
+    factory: sessionmaker[Session] = request.app.state.session_factory
+
+    def check() -> User:
+        with factory() as db:
+            return accounts.authenticate(db, clock, token)
+
+    return await heavy.check_login(check)
+
+
+HeavyUser = Annotated[User, Depends(get_heavy_user)]
+"""Any logged-in role, for the routes on the heavy-work executor (``server.core.heavy_work``)."""
 
 
 def _require(*roles: Role) -> Callable[[User], User]:

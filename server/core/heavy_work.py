@@ -22,6 +22,8 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TypeVar
 
+import anyio.to_thread
+
 from server.errors import RateLimitedError, ServerBusyError
 
 logger = logging.getLogger(__name__)
@@ -30,6 +32,8 @@ T = TypeVar("T")
 
 BUSY_RETRY_AFTER_S = 2.0
 """What a refused request is told to wait before trying again when the queue is full, s."""
+LOGIN_CHECK_THREADS = 2
+"""Heavy requests whose login is checked at once (on anyio's threads, under a limiter of their own)."""
 MAX_BUCKETS = 4096
 """Per-user buckets kept before full (idle) ones are forgotten."""
 
@@ -130,6 +134,7 @@ class HeavyWork:
         self.capacity = workers + queue_depth
         """Jobs admitted at once (running and waiting)."""
         self.rate_limit = UserRateLimit(user_rate_per_min, user_burst, clock)
+        self._login_checks = anyio.CapacityLimiter(LOGIN_CHECK_THREADS)
         self._lock = threading.Lock()
         self._executor: ThreadPoolExecutor | None = None
         self._admitted = 0
@@ -198,6 +203,14 @@ class HeavyWork:
         with self._lock:
             executor = self._running_executor()
         return await _finished(executor.submit(fn, *args))
+
+    async def check_login(self, fn: Callable[..., T], *args: object) -> T:
+        """Runs a heavy request's login check (blocking, short) under a limiter of its own.
+
+        The check comes before the request's rate limit and queue (they need the user), so a burst of heavy
+        requests would otherwise queue its checks in the default pool, ahead of STOP's.
+        """
+        return await anyio.to_thread.run_sync(fn, *args, limiter=self._login_checks)
 
     def _running_executor(self) -> ThreadPoolExecutor:
         """The workers, started on first use (call with ``_lock`` held)."""

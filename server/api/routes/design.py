@@ -29,7 +29,7 @@ from cowalk.pulley_ratio import (
     evaluate,
     optimize,
 )
-from server.api.deps import CurrentUser, HeavyWorkDep
+from server.api.deps import HeavyUser, HeavyWorkDep
 from server.schemas.common import HEAVY_RESPONSES
 from server.schemas.design import (
     AssistFraction,
@@ -161,7 +161,7 @@ def pulley_ratio_design(
 
 @router.get("/pulley-ratio", responses=HEAVY_RESPONSES)
 async def read_pulley_ratio_design(
-    user: CurrentUser,
+    user: HeavyUser,
     heavy: HeavyWorkDep,
     tau_lim_nm: Annotated[TauLimNm, Query()] = PULLEY_TORQUE_LIMIT_NM,
     qdot_lim_rad_s: Annotated[QdotLimRadS, Query()] = PULLEY_SPEED_LIMIT_RAD_S,

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, Path, Request
 from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session
 
-from server.api.deps import ClockDep, CurrentUser, HeavyWorkDep, SessionDep
+from server.api.deps import ClockDep, HeavyUser, HeavyWorkDep, SessionDep
 from server.core.clock import Clock
 from server.core.heavy_work import HeavyWork
 from server.db.models import User
@@ -24,7 +24,7 @@ EXPORT_READ_BYTES = 1024 * 1024
 """Bytes read and sent at a time while streaming a recording."""
 
 
-def get_recordings(request: Request) -> RecordingService:
+async def get_recordings(request: Request) -> RecordingService:
     """The app's recording service."""
     service: RecordingService = request.app.state.recordings
     return service
@@ -73,7 +73,7 @@ async def export_session(
     session_id: SessionId,
     db: SessionDep,
     clock: ClockDep,
-    user: CurrentUser,
+    user: HeavyUser,
     recordings: RecordingsDep,
     heavy: HeavyWorkDep,
 ) -> StreamingResponse:

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Path
 from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 
-from server.api.deps import CurrentUser, HeavyWorkDep, SessionDep
+from server.api.deps import HeavyUser, HeavyWorkDep, SessionDep
 from server.api.routes.recordings import RecordingsDep
 from server.recording.service import RecordingService
 from server.reports.presenter import report_json
@@ -32,7 +32,7 @@ def _report_response(db: Session, recordings: RecordingService, session_id: int)
     responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}}, **HEAVY_RESPONSES},
 )
 async def read_report(
-    session_id: SessionId, db: SessionDep, user: CurrentUser, recordings: RecordingsDep, heavy: HeavyWorkDep
+    session_id: SessionId, db: SessionDep, user: HeavyUser, recordings: RecordingsDep, heavy: HeavyWorkDep
 ) -> JSONResponse:
     """Mean ± sd over strides per joint and pulley, torque-speed covariance, RMS errors and peaks against
     the actuator limits (404 for a session never recorded; 409 before each leg has a complete stride;

@@ -33,7 +33,7 @@ from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
-from server.api.deps import CurrentUser, HeavyWorkDep, SessionDep
+from server.api.deps import CurrentUser, HeavyUser, HeavyWorkDep, SessionDep
 from server.core.heavy_work import HeavyWork
 from server.db.models import SessionState, TherapySession
 from server.errors import ConflictError, NotFoundError, PermissionDeniedError, ServerBusyError
@@ -137,7 +137,7 @@ def _follow_job(request: Request, db: Session, session_id: int) -> FollowPublic:
 
 @router.post("/follow", response_model=FollowPublic, responses=HEAVY_RESPONSES)
 async def follow_session(
-    body: FollowRequest, request: Request, user: CurrentUser, db: SessionDep, heavy: HeavyWorkDep
+    body: FollowRequest, request: Request, user: HeavyUser, db: SessionDep, heavy: HeavyWorkDep
 ) -> FollowPublic:
     """Starts the session's own 3D scene, following its device unless it STOPPED (any logged-in role).
 
@@ -168,7 +168,7 @@ def _replay_job(request: Request, db: Session, session_id: int) -> ReplayPublic:
 
 @router.post("/replay", response_model=ReplayPublic, responses=HEAVY_RESPONSES)
 async def replay_session(
-    body: ReplayRequest, request: Request, user: CurrentUser, db: SessionDep, heavy: HeavyWorkDep
+    body: ReplayRequest, request: Request, user: HeavyUser, db: SessionDep, heavy: HeavyWorkDep
 ) -> ReplayPublic:
     """Replays a session's recording in its own 3D scene at its recorded pace (any logged-in role).
 
@@ -206,7 +206,7 @@ async def client_asset(
     request: Request,
     session_id: SessionIdPath,
     path: Annotated[str, Path()],
-    user: CurrentUser,
+    user: HeavyUser,
     db: SessionDep,
     heavy: HeavyWorkDep,
 ) -> Response:
