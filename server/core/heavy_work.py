@@ -195,10 +195,10 @@ class HeavyWork:
         return await _finished(self.submit(fn, *args))
 
     async def step(self, fn: Callable[..., T], *args: object) -> T:
-        """Runs one short step of a job already admitted (an export's next chunk) on a worker, unqueued.
+        """Runs one short step of a request already admitted (an export's next chunk) on a worker.
 
-        The step waits behind the queue like any job but is never refused: a download that was let in is
-        not cut halfway.
+        The step waits behind the queue like any job but is not counted against it and never refused: a
+        download that was let in is not cut halfway.
         """
         with self._lock:
             executor = self._running_executor()
