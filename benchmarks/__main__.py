@@ -10,14 +10,25 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 
 from benchmarks import (  # noqa: E402
     bench_bridge,
+    bench_control_loop,
     bench_ingest,
     bench_pulley_ratio,
     bench_recording,
     bench_simulator,
+    bench_stop_under_load,
+    bench_control_loop,
     bench_web,
 )
 
-BENCHMARKS = (bench_pulley_ratio, bench_simulator, bench_bridge, bench_recording, bench_ingest, bench_web)
+BENCHMARKS = (
+    bench_pulley_ratio,
+    bench_simulator,
+    bench_bridge,
+    bench_recording,
+    bench_ingest,
+    bench_stop_under_load,
+    bench_web,
+)
 
 
 def main() -> None:

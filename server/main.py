@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
 
 from fastapi import APIRouter, FastAPI
@@ -30,6 +31,7 @@ from server.api.routes import (
 )
 from server.core.clock import Clock, utc_now
 from server.core.config import API_V1_PREFIX, Settings
+from server.core.heavy_work import HeavyWork
 from server.dashboard import mount_dashboard
 from server.db.database import open_database
 from server.device_link import routes as device_link
@@ -44,6 +46,9 @@ from server.viewer3d.access import session_states
 from server.viewer3d.scene import Viewer3D
 
 logger = logging.getLogger(__name__)
+
+STOP_THREADS = 2
+"""Threads of STOP's own executor: its login check and its database work never wait behind other requests."""
 
 
 def api_router() -> APIRouter:
@@ -86,8 +91,9 @@ def create_app(
         The app; ``app.state`` holds ``settings``, ``engine``, ``session_factory``, ``clock``,
         ``command_sink_factory``, ``hub`` (the ``TelemetryHub``), ``login_throttle`` (failed logins per
         address and per unknown name), ``device_links`` (``LinkSupervisor``),
-        ``recordings`` (``RecordingService``: session recordings and reports) and ``viewer3d``
-        (``Viewer3D``: one Viser scene of the orthosis per session, started on first use).
+        ``recordings`` (``RecordingService``: session recordings and reports), ``viewer3d``
+        (``Viewer3D``: one Viser scene of the orthosis per session, started on first use) and
+        ``heavy_work`` (``HeavyWork``: the bounded executor of the expensive requests).
     """
     settings = settings or Settings()
     database = open_database(settings)
@@ -99,9 +105,11 @@ def create_app(
         _app.state.device_links.start()
         yield
         # On a worker thread: this loop must keep serving the relays while Viser closes their sockets.
+        _app.state.heavy_work.close()
         await run_in_threadpool(_app.state.viewer3d.close)
         _app.state.recordings.close_all()
         _app.state.device_links.close()
+        _app.state.stop_executor.shutdown(wait=False)
         engine.dispose()
 
     app = FastAPI(title="COWALK-Mobile 2 server", version="0.1.0", lifespan=lifespan, docs_url="/docs")
@@ -114,9 +122,20 @@ def create_app(
         lambda db, clock: OutboxCommandSink(db, clock, deadline_s)
     )
     app.state.hub = TelemetryHub()
+    app.state.stop_executor = ThreadPoolExecutor(max_workers=STOP_THREADS, thread_name_prefix="stop")
     app.state.login_throttle = accounts.new_login_throttle(login_policy(settings))
+    app.state.heavy_work = HeavyWork(
+        settings.heavy_workers,
+        settings.heavy_queue_depth,
+        settings.heavy_user_rate_per_min,
+        settings.heavy_user_burst,
+    )
     factory = database.session_factory
-    app.state.viewer3d = Viewer3D(app.state.hub, session_states=lambda ids: session_states(factory, ids))
+    app.state.viewer3d = Viewer3D(
+        app.state.hub,
+        session_states=lambda ids: session_states(factory, ids),
+        sockets_per_user=settings.viewer3d_sockets_per_user,
+    )
     app.state.device_links = LinkSupervisor(
         app.state.hub,
         database.session_factory,

@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Callable, Iterator
 from datetime import timedelta
 from typing import Annotated
 
 from fastapi import Depends, Request
 from fastapi.security import APIKeyCookie, APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from server.core.clock import Clock
 from server.core.config import DEVICE_TOKEN_HEADER, SESSION_COOKIE_NAME, Settings
+from server.core.heavy_work import HeavyWork
 from server.db.models import Device, Role, User
 from server.errors import NotAuthenticatedError, PermissionDeniedError
 from server.services import accounts, devices
@@ -39,21 +41,28 @@ def get_db(request: Request) -> Iterator[Session]:
         db.close()
 
 
-def get_clock(request: Request) -> Clock:
+async def get_clock(request: Request) -> Clock:
     """The app's UTC clock (tests inject one that they move)."""
     clock: Clock = request.app.state.clock
     return clock
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     """The app's settings."""
     settings: Settings = request.app.state.settings
     return settings
 
 
+async def get_heavy_work(request: Request) -> HeavyWork:
+    """The app's executor of expensive requests (``server.core.heavy_work``; async: no thread needed)."""
+    heavy: HeavyWork = request.app.state.heavy_work
+    return heavy
+
+
 SessionDep = Annotated[Session, Depends(get_db)]
 ClockDep = Annotated[Clock, Depends(get_clock)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+HeavyWorkDep = Annotated[HeavyWork, Depends(get_heavy_work)]
 
 
 def login_policy(settings: Settings) -> accounts.LoginPolicy:
@@ -76,7 +85,7 @@ def get_login_attempt(request: Request) -> accounts.LoginAttempt:
 LoginAttemptDep = Annotated[accounts.LoginAttempt, Depends(get_login_attempt)]
 
 
-def get_token(
+async def get_token(
     bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
     cookie: Annotated[str | None, Depends(_cookie)],
 ) -> str:
@@ -96,11 +105,57 @@ TokenDep = Annotated[str, Depends(get_token)]
 
 
 def get_current_user(db: SessionDep, clock: ClockDep, token: TokenDep) -> User:
-    """The logged-in user (any role)."""
-    return accounts.authenticate(db, clock, token)
+    """The logged-in user (any role).
+
+    The check's read transaction ends here, so the request holds no pooled database connection while it
+    waits for what comes next (a worker thread, the heavy-work queue): requests that hold connections while
+    waiting for threads, and threads waiting for connections, would deadlock until the pool times out.
+    """
+    user = accounts.authenticate(db, clock, token)
+    db.commit()  # nothing is pending: this only gives the connection back (objects stay loaded)
+    return user
 
 
 CurrentUser = Annotated[User, Depends(get_current_user)]
+
+
+async def get_heavy_user(request: Request, clock: ClockDep, token: TokenDep) -> User:
+    """The logged-in user of an expensive request, checked under the heavy work's own limiter.
+
+    Its own database session, closed before the request waits for its turn; the user's attributes stay
+    loaded (``expire_on_commit=False``).
+    """
+    heavy: HeavyWork = request.app.state.heavy_work
+    factory: sessionmaker[Session] = request.app.state.session_factory
+
+    def check() -> User:
+        with factory() as db:
+            return accounts.authenticate(db, clock, token)
+
+    return await heavy.check_login(check)
+
+
+HeavyUser = Annotated[User, Depends(get_heavy_user)]
+"""Any logged-in role, for the routes on the heavy-work executor (``server.core.heavy_work``)."""
+
+
+async def get_stop_user(request: Request, clock: ClockDep, token: TokenDep) -> User:
+    """The logged-in user of a STOP, checked on STOP's own threads (``app.state.stop_executor``).
+
+    STOP shares no pool with anything a user can fill: not the default worker threads, not the heavy work.
+    """
+    factory: sessionmaker[Session] = request.app.state.session_factory
+
+    def check() -> User:
+        with factory() as db:
+            return accounts.authenticate(db, clock, token)
+
+    loop = asyncio.get_running_loop()
+    return await loop.run_in_executor(request.app.state.stop_executor, check)
+
+
+StopUser = Annotated[User, Depends(get_stop_user)]
+"""Any logged-in role, for STOP (authenticated on STOP's own threads)."""
 
 
 def _require(*roles: Role) -> Callable[[User], User]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from typing import Annotated
 
@@ -16,6 +17,7 @@ from server.api.deps import (
     CommandSinkFactory,
     CurrentUser,
     SessionDep,
+    StopUser,
     TherapistUser,
 )
 from server.api.presenters import change_public, session_public
@@ -224,7 +226,7 @@ def _stop_and_record(
     "/{session_id}/stop",
     responses={503: {"description": "STOP was sent to the device, but the server could not record it."}},
 )
-async def stop_session(request: Request, session_id: SessionId, user: CurrentUser) -> SessionPublic:
+async def stop_session(request: Request, session_id: SessionId, user: StopUser) -> SessionPublic:
     """STOP: any logged-in role, from any state, never refused; a stopped session's STOP is sent again.
 
     The STOP goes to the device first, on its link, before anything is written (a full disk or a busy
@@ -234,11 +236,20 @@ async def stop_session(request: Request, session_id: SessionId, user: CurrentUse
     """
     state = request.app.state
     factory = state.session_factory
-    device_id, holds_device = await run_in_threadpool(_stop_target, factory, session_id)
+    loop = asyncio.get_running_loop()
+    device_id, holds_device = await loop.run_in_executor(
+        state.stop_executor, _stop_target, factory, session_id
+    )
     sent = holds_device and state.device_links.stop_now(device_id, session_id)
     try:
-        public, device_id = await run_in_threadpool(
-            _stop_and_record, factory, state.clock, state.command_sink_factory, user.id, session_id
+        public, device_id = await loop.run_in_executor(
+            state.stop_executor,
+            _stop_and_record,
+            factory,
+            state.clock,
+            state.command_sink_factory,
+            user.id,
+            session_id,
         )
     except (SQLAlchemyError, OSError) as exc:
         logger.critical(
