@@ -27,6 +27,7 @@ BENCHMARKS = (
     bench_recording,
     bench_ingest,
     bench_stop_under_load,
+    bench_control_loop,
     bench_web,
 )
 
