@@ -120,6 +120,7 @@ def create_app(
         recordings_store,
         settings.data_dir / REPORTS_DIRNAME,
         session_factory=database.session_factory,
+        clock=clock,
     )
     if settings.allowed_origins:
         app.add_middleware(

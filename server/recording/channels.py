@@ -20,15 +20,20 @@ from typing import Any
 SAMPLE_PERIOD_NS = 1_000_000
 """Device sample period (1 kHz), in ns."""
 BLOCK_SAMPLES = 100
+"""Samples per full-rate message (0.1 s of data)."""
 BLOCK_CODING = "delta"
 """How block counts are coded: the first count, then differences (sum them to decode)."""
-"""Samples per full-rate message (0.1 s of data)."""
 REVIEW_DECIMATION = 20
 """Every 20th sample goes to the review channels: 50 Hz at 1 kHz."""
 
 POSE_DECIMATION = 33
 """Every 33rd sample goes to ``/tf``: 30.3 Hz at 1 kHz (3D view)."""
 POSES_TOPIC = "/tf"
+TIME_SYNC_TOPIC = "/time_sync"
+"""The device-time → log-time map (``time_sync.DeviceTimeMap``): a breakpoint per ``TIME_SYNC_PERIOD_S``."""
+TIME_SYNC_PERIOD_S = 0.1
+"""The map's breakpoint at the end of a link block is recorded when the block ends in a later bin of this
+much device time than the last one recorded (and at every new segment), s: 10 a second."""
 THIGH_LENGTH_M = 0.42
 """Hip to knee used for the 3D poses, m (a display default: poses are for viewing, not analysis)."""
 HIP_HALF_WIDTH_M = 0.12
@@ -133,9 +138,11 @@ def _nullable(kind: str) -> dict[str, Any]:
 def block_schema(group: str, columns: Sequence[str]) -> dict[str, Any]:
     """JSON Schema of a full-rate block message of one group.
 
-    A message: ``t0_ns`` (log time of its first sample, ns since the Unix epoch), ``dt_ns`` (sample
-    period, ns), ``n`` (samples), ``quantum`` (per column, SI units per count), ``coding`` (``delta``)
-    and ``counts`` (per column, n integers, delta-coded; null where the device sent no value).
+    A message: ``t0_ns`` and ``last_ns`` (log times of its first and last sample, ns since the Unix
+    epoch: the device time mapped onto the receive time, see ``/time_sync``), ``dt_ns`` (the device's
+    sample period, ns of device time; a block never spans a gap in device time), ``n`` (samples),
+    ``quantum`` (per column, SI units per count), ``coding`` (``delta``) and ``counts`` (per column, n
+    integers, delta-coded; null where the device sent no value).
     """
     counts = {
         name: {
@@ -153,7 +160,11 @@ def block_schema(group: str, columns: Sequence[str]) -> dict[str, Any]:
         "type": "object",
         "properties": {
             "t0_ns": {"type": "integer", "description": "log time of the first sample, ns"},
-            "dt_ns": {"type": "integer", "description": "sample period, ns"},
+            "last_ns": {
+                "type": "integer",
+                "description": "log time of the last sample, ns (log times follow /time_sync in between)",
+            },
+            "dt_ns": {"type": "integer", "description": "the device's sample period (device time), ns"},
             "n": {"type": "integer", "minimum": 1, "description": "samples in this block"},
             "quantum": {"type": "object", "properties": quantum, "required": list(columns)},
             "coding": {
@@ -162,7 +173,7 @@ def block_schema(group: str, columns: Sequence[str]) -> dict[str, Any]:
             },
             "counts": {"type": "object", "properties": counts, "required": list(columns)},
         },
-        "required": ["t0_ns", "dt_ns", "n", "quantum", "coding", "counts"],
+        "required": ["t0_ns", "last_ns", "dt_ns", "n", "quantum", "coding", "counts"],
     }
 
 
@@ -206,8 +217,11 @@ _EVENT_SCHEMAS: dict[str, dict[str, Any]] = {
     },
     SETTING_CHANGES_TOPIC: {
         "title": "cowalk.setting_change",
-        "description": "every setting change of the session from the database, written when it stops: "
-        "who requested what when, the old values, and what the device applied (log time: requested_at)",
+        "description": "a setting change of the session as the database holds it, written when it is "
+        "requested and again when the device applies it: who requested what when, the old values, and what "
+        "the device applied. Log time: when the server recorded it; a change the recorder was not told of "
+        "live is written when the recording closes, and a recovered recording gets the database's changes "
+        "at their applied_at (else requested_at)",
         "properties": {
             "change_id": {"type": "integer"},
             "state": {"type": "string"},
@@ -294,6 +308,27 @@ FRAME_TRANSFORMS_SCHEMA: dict[str, Any] = {
 }
 
 
+TIME_SYNC_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "cowalk.time_sync",
+    "description": "a breakpoint of the device-time → log-time map: the block's last sample (device time) "
+    "was given this log time; it arrived at receive_time_ns. Between breakpoints the map is linear; "
+    "the log time follows the receive time with its slope kept within bounds and never runs backwards",
+    "type": "object",
+    "properties": {
+        "device_time_s": {"type": "number", "description": "the device's own time of the sample, s"},
+        "log_time_ns": {"type": "integer", "description": "the log time it was given, ns"},
+        "receive_time_ns": {"type": "integer", "description": "when its block arrived (wall clock), ns"},
+        "rate": {"type": "number", "description": "slope since the previous breakpoint, wall s per device s"},
+        "anchored": {
+            "type": "boolean",
+            "description": "a new segment starts here (first block, device restart)",
+        },
+    },
+    "required": ["device_time_s", "log_time_ns", "receive_time_ns", "rate", "anchored"],
+}
+
+
 def pose_columns(columns: Sequence[str]) -> bool:
     """Whether a layout has what the 3D poses need (torso, hip and knee angles of both legs)."""
     needed = {"torso_angle_rad"} | {
@@ -303,8 +338,8 @@ def pose_columns(columns: Sequence[str]) -> bool:
 
 
 def sample_channels(columns: Sequence[str]) -> list[ChannelSpec]:
-    """The full-rate, review and (when the angles are there) pose channels of a column layout."""
-    specs = []
+    """The time map, full-rate, review and (when the angles are there) pose channels of a column layout."""
+    specs = [ChannelSpec(TIME_SYNC_TOPIC, "cowalk.time_sync", TIME_SYNC_SCHEMA)]
     if pose_columns(columns):
         specs.append(ChannelSpec(POSES_TOPIC, "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA))
     for group, names in grouped_columns(columns).items():

@@ -1,8 +1,11 @@
 """Turns sample blocks into MCAP message payloads: full-rate blocks, 50 Hz review samples, heel strikes.
 
-Pure and single-threaded (the recorder's writer thread owns one). Rows are re-blocked into messages of
-``BLOCK_SAMPLES`` samples whatever size the link delivers; a block never spans a gap in device time, so
-``t0_ns + i·dt_ns`` is every sample's log time.
+Pure and single-threaded (the recorder's writer thread owns one). Log times come from a
+``DeviceTimeMap``: each sample's device time mapped onto its block's receive time (the map's breakpoints
+go to ``/time_sync``). Rows are re-blocked into messages of ``BLOCK_SAMPLES`` samples whatever size the
+link delivers; a block never spans a gap in device time. Messages come back unordered: a block message
+(log time: its first sample) is complete only after the review samples and poses of its later samples,
+so the recorder puts them in log-time order (``ordering.LogTimeMerger``).
 """
 
 from __future__ import annotations
@@ -26,16 +29,19 @@ from server.recording.channels import (
     REVIEW_DECIMATION,
     SAMPLE_PERIOD_NS,
     THIGH_LENGTH_M,
+    TIME_SYNC_PERIOD_S,
+    TIME_SYNC_TOPIC,
     column_decimals,
     column_quantum,
     grouped_columns,
     pose_columns,
 )
+from server.recording.ordering import EncodedMessage
+from server.recording.time_sync import DeviceTimeMap, SyncPoint
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
-EncodedMessage = tuple[str, int, bytes]
-"""(topic, log time in ns, JSON payload)."""
+SAMPLE_PERIOD_S = SAMPLE_PERIOD_NS * 1e-9
 
 LEGS = ("left", "right")
 _MAX_COUNT = 2.0**62
@@ -114,10 +120,9 @@ class BlockEncoder:
 
     Args:
         columns: the sample layout (from the first ``SampleBlock``).
-        base_log_time_ns: log time of the first sample, ns since the Unix epoch.
     """
 
-    def __init__(self, columns: Sequence[str], base_log_time_ns: int) -> None:
+    def __init__(self, columns: Sequence[str]) -> None:
         self.columns = tuple(columns)
         index = {name: i for i, name in enumerate(self.columns)}
         self._groups = [
@@ -144,42 +149,68 @@ class BlockEncoder:
         self._stance_index = {leg: index.get(f"{leg}_stance") for leg in LEGS}
         self._last_stance: dict[str, bool | None] = dict.fromkeys(LEGS)
         self._strides = dict.fromkeys(LEGS, 0)
-        self._base_ns = base_log_time_ns
-        self._first_time_s: float | None = None
+        self._time_map = DeviceTimeMap()
+        self._last_device_s: float | None = None
+        self._last_sync_bin: int | None = None
         self._samples_seen = 0
         self._pending_rows: list[FloatArray] = []
         self._pending_ns: list[IntArray] = []
+        self._pending_device_s: list[FloatArray] = []
         self._pending_count = 0
-        self._last_ns: int | None = None
         self.samples_encoded = 0
         """Samples written into full-rate block messages so far."""
 
-    def log_times_ns(self, rows: FloatArray) -> IntArray:
-        """Log time of each row, ns: the first sample's log time plus the device time elapsed."""
+    def device_times_s(self, rows: FloatArray) -> FloatArray:
+        """Each row's device time, s: its ``time_s``; a missing one (or no such column) one period after
+        the previous sample's."""
         n = rows.shape[0]
+        previous_s = -SAMPLE_PERIOD_S if self._last_device_s is None else self._last_device_s
+        steps = np.arange(1, n + 1, dtype=np.float64)
         if self._time_index is None:
-            ticks = np.arange(self._samples_seen, self._samples_seen + n, dtype=np.int64)
-            return self._base_ns + ticks * SAMPLE_PERIOD_NS
-        time_s = rows[:, self._time_index]
-        if self._first_time_s is None:
-            self._first_time_s = float(time_s[0])
-        elapsed_ns = np.rint((time_s - self._first_time_s) * 1e9).astype(np.int64)
-        return self._base_ns + elapsed_ns
+            return previous_s + steps * SAMPLE_PERIOD_S
+        time_s = np.array(rows[:, self._time_index], dtype=np.float64)
+        finite = np.isfinite(time_s)
+        if finite.all():
+            return time_s
+        # carry the last known time forward one period per sample
+        known = np.maximum.accumulate(np.where(finite, np.arange(n), -1))
+        base_s = np.where(known >= 0, time_s[np.maximum(known, 0)], previous_s)
+        return np.where(finite, time_s, base_s + (np.arange(n) - known) * SAMPLE_PERIOD_S)
 
-    def add(self, rows: FloatArray) -> list[EncodedMessage]:
-        """Encode a block's rows; returns the messages complete so far (full blocks, review, heel strikes)."""
+    def restart_time_map(self) -> None:
+        """The next block starts a new segment of the time map (after a quiet spell)."""
+        self._time_map.restart()
+
+    @property
+    def first_pending_log_time_ns(self) -> int | None:
+        """Log time of the first sample held back for the next block message (None: none held)."""
+        return int(self._pending_ns[0][0]) if self._pending_count else None
+
+    @property
+    def last_log_time_ns(self) -> int | None:
+        """Log time of the last sample mapped (None before the first)."""
+        return self._time_map.last_log_time_ns
+
+    def add(self, rows: FloatArray, receive_time_ns: int, floor_ns: int = 0) -> list[EncodedMessage]:
+        """Encode a block's rows; returns the messages complete so far (full blocks, review, poses, heel
+        strikes, the time map's breakpoint), in no particular order.
+
+        Args:
+            rows: the block's samples.
+            receive_time_ns: when the block arrived, ns since the epoch.
+            floor_ns: no log time earlier than this (what the file already holds), ns.
+        """
         if rows.shape[0] == 0:
             return []
-        log_ns = self.log_times_ns(rows)
-        if self._last_ns is not None:
-            log_ns = np.maximum(log_ns, self._last_ns)
-        log_ns = np.maximum.accumulate(log_ns)  # log time never runs backwards within a topic
-        messages = self._review(rows, log_ns)
+        device_s = self.device_times_s(rows)
+        log_ns, point = self._time_map.map(device_s, receive_time_ns, floor_ns)
+        messages = self._time_sync(point)
+        messages.extend(self._review(rows, log_ns))
         messages.extend(self._heel_strikes(rows, log_ns))
         messages.extend(self._poses(rows, log_ns))
-        messages.extend(self._reblock(rows, log_ns))
+        messages.extend(self._reblock(rows, device_s, log_ns, restart=point.anchored))
         self._samples_seen += rows.shape[0]
-        self._last_ns = int(log_ns[-1])
+        self._last_device_s = float(device_s[-1])
         return messages
 
     @property
@@ -188,15 +219,32 @@ class BlockEncoder:
         return self._pending_count
 
     def flush(self) -> list[EncodedMessage]:
-        """The partial block held back, as messages (at a chunk end, pause or close)."""
+        """The partial block held back, as messages (at a pause or close)."""
         return self._emit_pending()
 
-    def _reblock(self, rows: FloatArray, log_ns: IntArray) -> list[EncodedMessage]:
+    def _time_sync(self, point: SyncPoint) -> list[EncodedMessage]:
+        sync_bin = math.floor(point.device_time_s / TIME_SYNC_PERIOD_S + 1e-9)
+        if not (point.anchored or sync_bin != self._last_sync_bin):
+            return []
+        self._last_sync_bin = sync_bin
+        body = {
+            "device_time_s": point.device_time_s,
+            "log_time_ns": point.log_time_ns,
+            "receive_time_ns": point.receive_time_ns,
+            "rate": round(point.rate, 6),
+            "anchored": point.anchored,
+        }
+        return [EncodedMessage(TIME_SYNC_TOPIC, point.log_time_ns, _dumps(body))]
+
+    def _reblock(
+        self, rows: FloatArray, device_s: FloatArray, log_ns: IntArray, *, restart: bool
+    ) -> list[EncodedMessage]:
+        """Rows into block messages of ``BLOCK_SAMPLES``, cut where the device time jumps or restarts."""
         messages: list[EncodedMessage] = []
-        steps = np.diff(log_ns)
-        breaks = np.flatnonzero(np.abs(steps - SAMPLE_PERIOD_NS) > SAMPLE_PERIOD_NS // 2) + 1
-        if self._pending_count and abs(int(log_ns[0]) - self._pending_end_ns() - SAMPLE_PERIOD_NS) > (
-            SAMPLE_PERIOD_NS // 2
+        tolerance_s = 0.5 * SAMPLE_PERIOD_S
+        breaks = np.flatnonzero(np.abs(np.diff(device_s) - SAMPLE_PERIOD_S) > tolerance_s) + 1
+        if self._pending_count and (
+            restart or abs(float(device_s[0]) - self._pending_end_s() - SAMPLE_PERIOD_S) > tolerance_s
         ):
             messages.extend(self._emit_pending())
         bounds = [0, *breaks.tolist(), rows.shape[0]]
@@ -208,35 +256,37 @@ class BlockEncoder:
                 take = min(stop - position, BLOCK_SAMPLES - self._pending_count)
                 self._pending_rows.append(rows[position : position + take])
                 self._pending_ns.append(log_ns[position : position + take])
+                self._pending_device_s.append(device_s[position : position + take])
                 self._pending_count += take
                 position += take
                 if self._pending_count == BLOCK_SAMPLES:
                     messages.extend(self._emit_pending())
         return messages
 
-    def _pending_end_ns(self) -> int:
-        return int(self._pending_ns[-1][-1])
+    def _pending_end_s(self) -> float:
+        return float(self._pending_device_s[-1][-1])
 
     def _emit_pending(self) -> list[EncodedMessage]:
         if not self._pending_count:
             return []
         rows = np.concatenate(self._pending_rows) if len(self._pending_rows) > 1 else self._pending_rows[0]
-        t0_ns = int(self._pending_ns[0][0])
+        t0_ns, last_ns = int(self._pending_ns[0][0]), int(self._pending_ns[-1][-1])
         n = self._pending_count
-        self._pending_rows, self._pending_ns, self._pending_count = [], [], 0
+        self._pending_rows, self._pending_ns, self._pending_device_s, self._pending_count = [], [], [], 0
         self.samples_encoded += n
         messages = []
-        for group in self._groups:
+        for position, group in enumerate(self._groups):
             scaled = np.rint(rows[:, group.indices].T * group.scale[:, None])
             payload = {
                 "t0_ns": t0_ns,
+                "last_ns": last_ns,
                 "dt_ns": SAMPLE_PERIOD_NS,
                 "n": n,
                 "quantum": group.quantum,
                 "coding": BLOCK_CODING,
                 "counts": dict(zip(group.names, _delta_lists(scaled), strict=True)),
             }
-            messages.append((group.topic, t0_ns, _dumps(payload)))
+            messages.append(EncodedMessage(group.topic, t0_ns, _dumps(payload), n if position == 0 else 0))
         return messages
 
     def _review(self, rows: FloatArray, log_ns: IntArray) -> list[EncodedMessage]:
@@ -257,7 +307,7 @@ class BlockEncoder:
                         for (name, value), ok in zip(items, row_ok.tolist(), strict=True)
                     }
                 )
-                messages.append((group.review_topic, int(log_ns[pick]), _dumps(sample)))
+                messages.append(EncodedMessage(group.review_topic, int(log_ns[pick]), _dumps(sample)))
         return messages
 
     def _poses(self, rows: FloatArray, log_ns: IntArray) -> list[EncodedMessage]:
@@ -269,8 +319,9 @@ class BlockEncoder:
             angles = rows[pick, self._pose_index]
             if not np.all(np.isfinite(angles)):
                 continue
+            log_time_ns = int(log_ns[pick])
             messages.append(
-                (POSES_TOPIC, int(log_ns[pick]), _dumps(frame_transforms(int(log_ns[pick]), angles)))
+                EncodedMessage(POSES_TOPIC, log_time_ns, _dumps(frame_transforms(log_time_ns, angles)))
             )
         return messages
 
@@ -289,6 +340,5 @@ class BlockEncoder:
                 time_s = float(rows[i, self._time_index]) if self._time_index is not None else None
                 event = {"event": "heel_strike", "leg": leg, "time_s": time_s, "stride": self._strides[leg]}
                 self._strides[leg] += 1
-                messages.append((GAIT_EVENTS_TOPIC, int(log_ns[i]), _dumps(event)))
-        messages.sort(key=lambda message: message[1])
+                messages.append(EncodedMessage(GAIT_EVENTS_TOPIC, int(log_ns[i]), _dumps(event)))
         return messages

@@ -1,7 +1,10 @@
 """``SessionRecorder``: a hub subscriber that writes one session's MCAP file live on its own thread.
 
-``on_samples`` / ``on_event`` only queue (bounded; a full queue drops and counts, and raises a
-``recorder_trouble`` event, rate-limited). The writer thread encodes (``BlockEncoder``) and writes
+``on_samples`` / ``on_event`` / ``on_setting_change`` stamp the item with its receive time and only
+queue it (bounded; a full queue drops and counts, and raises a ``recorder_trouble`` event,
+rate-limited). The writer thread encodes (``BlockEncoder``: sample log times are the device time mapped
+onto the receive time, ``time_sync``), holds messages back until nothing earlier can come
+(``LogTimeMerger``: at most the 100-sample block being filled) and writes them in log-time order into
 zstd-compressed chunks; a chunk is closed (and fsync'ed) once it holds ``CHUNK_DATA_S`` of samples or
 has been open that long, and the partial block is written after ``IDLE_FLUSH_S`` without samples. A
 crash therefore loses at most the open chunk plus the partial block held back:
@@ -14,23 +17,19 @@ from __future__ import annotations
 import json
 import logging
 import os
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from importlib import metadata as package_metadata
 from typing import Any, BinaryIO
 
-from mcap.writer import CompressionType, Writer
-
 from server.live.hub import SampleBlock
-from server.recording.channels import (
-    SETTING_CHANGES_TOPIC,
-    ChannelSpec,
-    event_channels,
-    event_topic,
-    sample_channels,
-)
-from server.recording.encoder import BlockEncoder, EncodedMessage
+from server.recording.channels import SETTING_CHANGES_TOPIC, event_channels, event_topic, sample_channels
+from server.recording.encoder import BlockEncoder
+from server.recording.errors import RecordingError
+from server.recording.mcap_file import McapFile
+from server.recording.ordering import EncodedMessage, LogTimeMerger
 from server.recording.queued import QueuedWorker, TroubleCallback
 
 logger = logging.getLogger(__name__)
@@ -91,7 +90,11 @@ class SessionInfo:
 
 @dataclass(frozen=True)
 class RecordingStats:
-    """Counts of a recording (samples at 1 kHz)."""
+    """Counts of a recording (samples at 1 kHz).
+
+    ``log_times_raised``: messages written later than their stamp to keep the file in log-time order (an
+    event stamped before samples already written; 0 unless the device runs off the time map's bounds).
+    """
 
     samples_received: int
     samples_written: int
@@ -100,34 +103,59 @@ class RecordingStats:
     blocks_rejected: int
     messages_written: int
     chunks_closed: int
+    log_times_raised: int = 0
 
 
 @dataclass(frozen=True)
 class SettingChangeRecord:
-    """One setting change for ``/setting_changes``: its body and its request time (ns since the epoch)."""
+    """One setting change for ``/setting_changes``.
 
-    requested_at_ns: int
+    Attributes:
+        log_time_ns: when its state was last set (applied_at, else requested_at), ns since the epoch.
+        body: the change as the database holds it (``change_id``, ``state``, who, when, values).
+    """
+
+    log_time_ns: int
     body: dict[str, Any]
+
+    @property
+    def key(self) -> tuple[Any, Any]:
+        """(change id, state): a change recorded once per state it reaches."""
+        return (self.body.get("change_id"), self.body.get("state"))
 
 
 @dataclass(frozen=True)
 class _Event:
+    topic: str
     body: dict[str, Any]
-    log_time_ns: int
+    receive_time_ns: int
 
 
-_Item = SampleBlock | _Event
+@dataclass(frozen=True)
+class _Samples:
+    block: SampleBlock
+    receive_time_ns: int
+
+
+_Item = _Samples | _Event
 
 
 def _samples_in(item: _Item) -> int:
-    return int(item.rows.shape[0]) if isinstance(item, SampleBlock) else 0
+    return int(item.block.rows.shape[0]) if isinstance(item, _Samples) else 0
 
 
-def _event_bytes(event: dict[str, Any]) -> bytes:
+def event_bytes(event: dict[str, Any]) -> bytes:
+    """An event as strict JSON (NaN/inf make it a ``repr``)."""
     try:
         return json.dumps(event, separators=(",", ":"), allow_nan=False, default=str).encode()
     except ValueError:  # NaN/inf in an event: keep it readable by strict JSON parsers
         return json.dumps({"kind": event.get("kind"), "repr": repr(event)}).encode()
+
+
+def foxglove_metadata(info: SessionInfo) -> dict[str, str]:
+    """The ``foxglove`` metadata record (Foxglove shows the device by it): the device's serial."""
+    device = info.device_serial or f"device-{info.device_id}"
+    return {"deviceName": device, "deviceId": device}
 
 
 class SessionRecorder:
@@ -140,8 +168,9 @@ class SessionRecorder:
             event; the service publishes it on the hub.
         max_queue_items: queue bound.
         chunk_data_s: device time per chunk, s.
+        chunk_size_bytes: bound of a chunk's uncompressed records, bytes.
         fsync: fsync after every chunk (power-loss safety; a killed process loses nothing written).
-        clock_ns: wall clock in ns since the epoch (log time of the first sample and of events).
+        clock_ns: wall clock in ns since the epoch (the receive time of blocks and events).
     """
 
     def __init__(
@@ -152,17 +181,20 @@ class SessionRecorder:
         on_trouble: TroubleCallback | None = None,
         max_queue_items: int = QUEUE_MAX_ITEMS,
         chunk_data_s: float = CHUNK_DATA_S,
+        chunk_size_bytes: int = CHUNK_SIZE_BYTES,
         fsync: bool = True,
         clock_ns: Callable[[], int] = time.time_ns,
     ) -> None:
         self.info = info
         self._stream = stream
-        self._writer = Writer(stream, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD)
+        self._file = McapFile(stream, chunk_size_bytes=chunk_size_bytes)
         self._on_trouble = on_trouble
         self._chunk_data_s = chunk_data_s
         self._chunk_max_samples = round(chunk_data_s * SAMPLE_RATE_HZ)
         self._fsync = fsync
         self._clock_ns = clock_ns
+        self._stamp_lock = threading.RLock()  # a full queue's trouble report publishes an event back here
+        self._last_stamp_ns = 0
         self._worker: QueuedWorker[_Item] = QueuedWorker(
             f"recorder-session-{info.session_id}",
             self._handle,
@@ -171,61 +203,99 @@ class SessionRecorder:
             on_trouble=self._trouble,
             size_of=_samples_in,
         )
-        self._channels: dict[str, int] = {}
-        self._sequence: dict[int, int] = {}
+        self._merger = LogTimeMerger()
         self._encoder: BlockEncoder | None = None
+        self._quiet = True
+        """No samples yet, or none for ``IDLE_FLUSH_S``: nothing held back waits for samples."""
+        self._changes_recorded: set[tuple[Any, Any]] = set()
         self._chunk_opened_s: float | None = None
         self._chunk_samples = 0
         self._last_sample_s = time.monotonic()
         self._samples_received = 0
         self._blocks_rejected = 0
-        self._messages = 0
-        self._chunks = 0
         self._closed = False
 
     def start(self) -> None:
-        """Writes the header, the event channels and the session metadata, and starts the writer thread."""
-        self._writer.start(profile="", library=f"cowalk-server {software_version()}")
+        """Writes the header, the event channels, the ``session`` and ``foxglove`` metadata, and starts the
+        writer thread."""
+        self._file.start(library=f"cowalk-server {software_version()}")
         for spec in event_channels():
-            self._register(spec)
-        self._writer.add_metadata("session", self.info.metadata())
+            self._file.register(spec)
+        self._file.add_metadata("session", self.info.metadata())
+        self._file.add_metadata("foxglove", foxglove_metadata(self.info))
         self._close_chunk()
         self._worker.start()
 
-    # --- hub side: only queue -------------------------------------------------------------------
+    # --- hub side: stamp and queue ----------------------------------------------------------------
     def on_samples(self, device_id: int, block: SampleBlock) -> None:
-        """Queues a block (never blocks; dropped and counted if the queue is full)."""
+        """Queues a block with its receive time (never blocks; dropped and counted if the queue is full)."""
         self._samples_received += block.rows.shape[0]
-        self._worker.offer(block)
+        with self._stamp_lock:
+            self._worker.offer(_Samples(block, self._stamp()))
 
     def on_event(self, device_id: int, event: dict[str, Any]) -> None:
         """Queues an event with its receive time as log time."""
-        self._worker.offer(_Event(dict(event), self._clock_ns()))
+        body = dict(event)
+        with self._stamp_lock:
+            self._worker.offer(_Event(event_topic(body), body, self._stamp()))
+
+    def on_setting_change(self, body: dict[str, Any]) -> None:
+        """Queues a setting change for ``/setting_changes`` with the time it is told as log time.
+
+        Call it when a change is requested and when its state changes (applied, superseded), with the
+        database row's body (``service.setting_change_body``).
+        """
+        with self._stamp_lock:
+            self._worker.offer(_Event(SETTING_CHANGES_TOPIC, dict(body), self._stamp()))
+
+    def _stamp(self) -> int:
+        """The receive time: the clock, never below the previous stamp (queue order is stamp order)."""
+        self._last_stamp_ns = max(self._clock_ns(), self._last_stamp_ns)
+        return self._last_stamp_ns
 
     # --- writer thread ----------------------------------------------------------------------------
     def _handle(self, item: _Item) -> None:
         if isinstance(item, _Event):
-            self._write([(event_topic(item.body), item.log_time_ns, _event_bytes(item.body))])
-            self._maybe_close_chunk()
-            return
+            self._merger.push([EncodedMessage(item.topic, item.receive_time_ns, event_bytes(item.body))])
+            if item.topic == SETTING_CHANGES_TOPIC:
+                self._changes_recorded.add((item.body.get("change_id"), item.body.get("state")))
+        else:
+            self._handle_samples(item)
+        self._release()
+
+    def _handle_samples(self, item: _Samples) -> None:
+        block = item.block
         self._last_sample_s = time.monotonic()
         if self._encoder is None:
-            self._encoder = BlockEncoder(item.columns, self._clock_ns())
-            for spec in sample_channels(item.columns):
-                self._register(spec)
-        elif item.columns != self._encoder.columns:
+            self._encoder = BlockEncoder(block.columns)
+            for spec in sample_channels(block.columns):
+                self._file.register(spec)
+        elif block.columns != self._encoder.columns:
             self._blocks_rejected += 1
             if self._blocks_rejected == 1:
                 logger.error(
                     "session %s: a block's columns changed mid-session (%s columns, expected %s); "
                     "such blocks are not recorded",
                     self.info.session_id,
-                    len(item.columns),
+                    len(block.columns),
                     len(self._encoder.columns),
                 )
             return
-        self._write(self._encoder.add(item.rows))
-        self._chunk_samples += item.rows.shape[0]
+        if self._quiet:
+            self._encoder.restart_time_map()
+            self._quiet = False
+        floor_ns = self._file.last_log_time_ns
+        self._merger.push(self._encoder.add(block.rows, item.receive_time_ns, floor_ns))
+
+    def _watermark_ns(self) -> int | None:
+        """The earliest log time the samples still to come can have (None: samples wait for nothing)."""
+        if self._quiet or self._encoder is None:
+            return None
+        pending = self._encoder.first_pending_log_time_ns
+        return pending if pending is not None else self._encoder.last_log_time_ns
+
+    def _release(self) -> None:
+        self._write(self._merger.release(self._watermark_ns()))
         self._maybe_close_chunk()
 
     def _maybe_close_chunk(self) -> None:
@@ -238,35 +308,35 @@ class SessionRecorder:
             self._close_chunk()
 
     def _idle(self) -> None:
-        if self._chunk_opened_s is None and not (self._encoder and self._encoder.pending_samples):
+        if self._quiet:
+            self._maybe_close_chunk()
             return
-        if time.monotonic() - self._last_sample_s >= IDLE_FLUSH_S and self._encoder is not None:
-            self._write(self._encoder.flush())  # no samples for a while: the partial block too
-        if self._chunk_opened_s is not None:
+        if time.monotonic() - self._last_sample_s >= IDLE_FLUSH_S:
+            self._go_quiet()  # no samples for a while: the partial block and all held back, now
+            self._close_chunk()
+        else:
             self._maybe_close_chunk()
 
-    def _register(self, spec: ChannelSpec) -> None:
-        schema_id = self._writer.register_schema(spec.schema_name, "jsonschema", spec.schema_bytes)
-        channel_id = self._writer.register_channel(spec.topic, "json", schema_id)
-        self._channels[spec.topic] = channel_id
-        self._sequence[channel_id] = 0
+    def _go_quiet(self) -> None:
+        if self._encoder is not None:
+            self._merger.push(self._encoder.flush())
+        self._quiet = True
+        self._write(self._merger.release(None))
 
     def _write(self, messages: list[EncodedMessage]) -> None:
-        for topic, log_time_ns, payload in messages:
-            channel_id = self._channels[topic]
-            sequence = self._sequence[channel_id]
-            self._sequence[channel_id] = sequence + 1
-            self._writer.add_message(channel_id, log_time_ns, payload, log_time_ns, sequence)
+        for message in messages:
+            channel_id = self._file.channel_of(message.topic)
+            if channel_id is None:  # every topic is registered before its first message
+                raise RecordingError(f"no channel for {message.topic}")
+            self._file.write(channel_id, message.log_time_ns, message.payload)
+            self._chunk_samples += message.samples
         if messages and self._chunk_opened_s is None:
             self._chunk_opened_s = time.monotonic()
-        self._messages += len(messages)
 
     def _close_chunk(self) -> None:
-        self._writer.flush()  # type: ignore[no-untyped-call]  # mcap leaves it unannotated
+        self._file.close_chunk()
         if self._fsync:
             os.fsync(self._stream.fileno())
-        if self._chunk_opened_s is not None:
-            self._chunks += 1
         self._chunk_opened_s = None
         self._chunk_samples = 0
 
@@ -275,11 +345,14 @@ class SessionRecorder:
         if self._on_trouble is not None:
             self._on_trouble(event)
 
-    def _write_setting_changes(self, changes: Sequence[SettingChangeRecord]) -> None:
-        last_ns = 0
-        for change in sorted(changes, key=lambda item: item.requested_at_ns):
-            last_ns = max(last_ns, change.requested_at_ns)
-            self._write([(SETTING_CHANGES_TOPIC, last_ns, _event_bytes(change.body))])
+    def _write_missed_setting_changes(self, changes: Sequence[SettingChangeRecord]) -> None:
+        """Changes the recorder was not told of live (or whose last state it missed), at the closing time."""
+        channel_id = self._file.channel_of(SETTING_CHANGES_TOPIC)
+        now_ns = self._clock_ns()
+        for change in sorted(changes, key=lambda item: item.log_time_ns):
+            if channel_id is not None and change.key not in self._changes_recorded:
+                self._file.write(channel_id, now_ns, event_bytes(change.body))
+                self._changes_recorded.add(change.key)
 
     # --- owner side -------------------------------------------------------------------------------
     @property
@@ -291,8 +364,9 @@ class SessionRecorder:
             samples_dropped=self._worker.dropped_samples,
             blocks_dropped=self._worker.dropped_items,
             blocks_rejected=self._blocks_rejected,
-            messages_written=self._messages,
-            chunks_closed=self._chunks,
+            messages_written=self._file.messages_written,
+            chunks_closed=self._file.chunks_closed,
+            log_times_raised=self._file.log_times_raised,
         )
 
     def wait_idle(self, timeout_s: float = 10.0) -> bool:
@@ -300,13 +374,14 @@ class SessionRecorder:
         return self._worker.wait_idle(timeout_s)
 
     def close(self, setting_changes: Sequence[SettingChangeRecord] = ()) -> RecordingStats:
-        """Drains the queue, writes the last block, the setting changes, a ``recording`` metadata record
-        and the summary.
+        """Drains the queue, writes the last block and all held back, the setting changes not recorded
+        live, a ``recording`` metadata record and the summary.
 
         Unsubscribe from the hub first. Idempotent.
 
         Args:
-            setting_changes: the session's setting changes (from the database) for ``/setting_changes``.
+            setting_changes: the session's setting changes (from the database); those not told live
+                (``on_setting_change``) in their last state are written now, at the closing time.
 
         Returns:
             The final counts.
@@ -314,12 +389,12 @@ class SessionRecorder:
         if self._closed:
             return self.stats
         self._worker.close()
-        if self._encoder is not None:
-            self._write(self._encoder.flush())
-        self._write_setting_changes(setting_changes)
+        self._go_quiet()
+        self._write_missed_setting_changes(setting_changes)
+        self._file.close_chunk()
         stats = self.stats
-        self._writer.add_metadata("recording", {name: str(value) for name, value in asdict(stats).items()})
-        self._writer.finish()  # type: ignore[no-untyped-call]
+        self._file.add_metadata("recording", {name: str(value) for name, value in asdict(stats).items()})
+        self._file.finish()
         self._stream.close()
         self._closed = True
         logger.info(

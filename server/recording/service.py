@@ -11,14 +11,15 @@ from __future__ import annotations
 import logging
 import threading
 from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
 from typing import Any, BinaryIO
 
 from sqlalchemy.orm import Session, sessionmaker
 
 from cowalk.gait_report import GaitReport
-from server.core.clock import Clock, utc_now
-from server.db.models import AlarmSeverity, SessionState, TherapySession, User
+from server.core.clock import Clock, as_utc, utc_now
+from server.db.models import AlarmSeverity, SessionState, SettingChange, TherapySession, User
 from server.db.repositories import (
     DeviceRepository,
     PatientRepository,
@@ -81,34 +82,43 @@ def _settings_of(
     }
 
 
+def setting_change_body(db: Session, change: SettingChange) -> dict[str, Any]:
+    """A setting change as ``/setting_changes`` records it: who requested what when, the old values, and
+    what the device applied."""
+    user = db.get(User, change.requested_by_id)
+    applied = None
+    if change.applied_at is not None:
+        applied = _settings_of(
+            change.applied_assistance_left, change.applied_assistance_right, change.applied_gait_period_s
+        )
+    return {
+        "change_id": change.id,
+        "state": change.state.value,
+        "requested_by": user.username if user else str(change.requested_by_id),
+        "requested_at": as_utc(change.requested_at).isoformat(),
+        "applied_at": as_utc(change.applied_at).isoformat() if change.applied_at else None,
+        "old": _settings_of(
+            change.old_assistance_left, change.old_assistance_right, change.old_gait_period_s
+        ),
+        "requested": _settings_of(
+            change.requested_assistance_left,
+            change.requested_assistance_right,
+            change.requested_gait_period_s,
+        ),
+        "applied": applied,
+    }
+
+
+def _ns(moment: datetime) -> int:
+    return round(as_utc(moment).timestamp() * 1e6) * 1000
+
+
 def setting_change_records(db: Session, session_id: int) -> list[SettingChangeRecord]:
-    """Every setting change of a session: who requested what when, old values, and what was applied."""
-    records = []
-    for change in SettingChangeRepository(db).for_session(session_id):
-        user = db.get(User, change.requested_by_id)
-        applied = None
-        if change.applied_at is not None:
-            applied = _settings_of(
-                change.applied_assistance_left, change.applied_assistance_right, change.applied_gait_period_s
-            )
-        body = {
-            "change_id": change.id,
-            "state": change.state.value,
-            "requested_by": user.username if user else str(change.requested_by_id),
-            "requested_at": change.requested_at.isoformat(),
-            "applied_at": change.applied_at.isoformat() if change.applied_at else None,
-            "old": _settings_of(
-                change.old_assistance_left, change.old_assistance_right, change.old_gait_period_s
-            ),
-            "requested": _settings_of(
-                change.requested_assistance_left,
-                change.requested_assistance_right,
-                change.requested_gait_period_s,
-            ),
-            "applied": applied,
-        }
-        records.append(SettingChangeRecord(int(change.requested_at.timestamp() * 1e9), body))
-    return records
+    """Every setting change of a session (read only), each at the time its state was last set."""
+    return [
+        SettingChangeRecord(_ns(change.applied_at or change.requested_at), setting_change_body(db, change))
+        for change in SettingChangeRepository(db).for_session(session_id)
+    ]
 
 
 @dataclass
@@ -132,6 +142,7 @@ class RecordingService:
         session_factory: the database, for the setting changes written when a session stops (None: none).
         max_queue_items: queue bound of each recorder and accumulator.
         fsync: fsync each closed chunk.
+        clock: the server's UTC clock: the receive time of what the recorders record.
     """
 
     def __init__(
@@ -143,8 +154,10 @@ class RecordingService:
         session_factory: sessionmaker[Session] | None = None,
         max_queue_items: int = QUEUE_MAX_ITEMS,
         fsync: bool = True,
+        clock: Clock = utc_now,
     ) -> None:
         self.hub = hub
+        self._clock = clock
         self.store = store
         self.reports_dir = reports_dir
         self._session_factory = session_factory
@@ -176,7 +189,12 @@ class RecordingService:
                 ).start()
 
             recorder = SessionRecorder(
-                stream, info, on_trouble=trouble, max_queue_items=self._max_queue_items, fsync=self._fsync
+                stream,
+                info,
+                on_trouble=trouble,
+                max_queue_items=self._max_queue_items,
+                fsync=self._fsync,
+                clock_ns=lambda: _ns(self._clock()),
             )
             recorder.start()
             report = ReportSubscriber(
@@ -234,6 +252,20 @@ class RecordingService:
         with self._lock:
             self._finished[session_id] = arrays
         return stats
+
+    def record_setting_change(self, db: Session, change: SettingChange) -> None:
+        """Records a setting change on its session's ``/setting_changes`` now (no-op if not recording).
+
+        The settings service's callers call it after each commit that creates or changes a change: after
+        ``setting_changes.request_settings`` (PENDING) and after ``setting_changes.report_applied``
+        (APPLIED), e.g. ``request.app.state.recordings.record_setting_change(db, change)`` in the routes
+        ``PUT /sessions/{id}/settings`` and ``POST /sessions/{id}/settings/applied``. Changes it is not
+        told of are written when the recording stops, at that time.
+        """
+        with self._lock:
+            active = self._active.get(change.session_id)
+        if active is not None:
+            active.recorder.on_setting_change(setting_change_body(db, change))
 
     def close_all(self) -> None:
         """Stops every recording (app shutdown)."""
@@ -300,8 +332,17 @@ class RecordingService:
         if not self.store.exists(session_id):
             raise NotFoundError("recording of session", session_id)
         if not self.store.is_complete(session_id):
-            self.store.recover(session_id)
+            self._recover(session_id, utc_now())
         return self.store.open_for_read(session_id), self.store.size_bytes(session_id)
+
+    def _recover(self, session_id: int, now: datetime, factory: sessionmaker[Session] | None = None) -> None:
+        """Rewrites a cut recording, with the session's setting changes from the database (read only)."""
+        changes: list[SettingChangeRecord] = []
+        factory = factory or self._session_factory
+        if factory is not None:
+            with factory() as db:
+                changes = setting_change_records(db, session_id)
+        self.store.recover(session_id, setting_changes=changes, recovered_at=now)
 
     def recover_after_restart(self, session_factory: sessionmaker[Session], clock: Clock) -> list[int]:
         """Rewrites every recording without a footer and marks its session RECOVERED if it was active.
@@ -313,7 +354,7 @@ class RecordingService:
         for session_id in self.store.session_ids():
             if self.is_recording(session_id) or self.store.is_complete(session_id):
                 continue
-            self.store.recover(session_id)
+            self._recover(session_id, clock(), session_factory)
             recovered.append(session_id)
             with session_factory() as db:
                 session = TherapySessionRepository(db).get(session_id)

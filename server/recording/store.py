@@ -6,9 +6,12 @@ wants a local file either way (a store would upload a finished file and keep cra
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from datetime import datetime
 from pathlib import Path
 from typing import BinaryIO, Protocol
 
+from server.recording.recorder import SettingChangeRecord
 from server.recording.recovery import has_footer, recover_recording
 
 RECORDINGS_DIRNAME = "recordings"
@@ -32,8 +35,15 @@ class RecordingStore(Protocol):
     def size_bytes(self, session_id: int) -> int:
         """The recording's size in bytes."""
 
-    def recover(self, session_id: int) -> None:
-        """Rewrites a truncated recording into a complete one, keeping every readable message."""
+    def recover(
+        self,
+        session_id: int,
+        *,
+        setting_changes: Sequence[SettingChangeRecord] = (),
+        recovered_at: datetime | None = None,
+    ) -> None:
+        """Rewrites a truncated recording into a complete one, keeping every readable message, adding the
+        setting changes it lacks and the ``recording`` and ``recovered`` metadata."""
 
     def session_ids(self) -> list[int]:
         """Sessions with a recording, ascending."""
@@ -74,9 +84,17 @@ class LocalRecordingStore:
         """The file's size in bytes."""
         return self.path_of(session_id).stat().st_size
 
-    def recover(self, session_id: int) -> None:
+    def recover(
+        self,
+        session_id: int,
+        *,
+        setting_changes: Sequence[SettingChangeRecord] = (),
+        recovered_at: datetime | None = None,
+    ) -> None:
         """Rewrites a truncated file in place (``recover_recording``)."""
-        recover_recording(self.path_of(session_id))
+        recover_recording(
+            self.path_of(session_id), setting_changes=setting_changes, recovered_at=recovered_at
+        )
 
     def session_ids(self) -> list[int]:
         """Ids of the files present."""

@@ -28,7 +28,9 @@ from tests.server.test_server_recording_support import (
     assert_samples_match,
     blocks,
     expected_sample_counts,
+    file_order_log_times,
     heel_strike_count,
+    inversions,
     node_check,
     publish_returns,
     read_messages,
@@ -81,7 +83,7 @@ def test_every_channel_schema_is_valid_json_schema_and_every_message_matches_it(
     assert {"/joints", "/review/feet", "/gait_events", "/settings"} <= checked
 
 
-def test_counts_are_exact_and_log_time_never_decreases_within_a_topic(tmp_path: Path) -> None:
+def test_counts_are_exact_and_log_time_never_decreases_in_file_order(tmp_path: Path) -> None:
     rows = simulated_samples(12_345)
     path = tmp_path / "s.mcap"
     events = [
@@ -92,14 +94,14 @@ def test_counts_are_exact_and_log_time_never_decreases_within_a_topic(tmp_path: 
     record(path, rows, events=events)
     topics = read_messages(path)
     expected = expected_sample_counts(
-        rows.shape[0], {"/gait_events": heel_strike_count(rows), "/settings": 1, "/alarms": 1, "/events": 1}
+        rows.shape[0],
+        {"/gait_events": heel_strike_count(rows), "/settings": 1, "/alarms": 1, "/events": 1},
+        link_block_samples=37,
     )
     assert {topic: len(messages) for topic, messages in topics.items()} == expected
-    for topic, messages in topics.items():
-        log_times = [log_time for log_time, _ in messages]
-        assert log_times == sorted(log_times), topic
-    block_times = [body["t0_ns"] for _, body in topics["/joints"]]
-    assert np.all(np.diff(block_times) == 100 * 1_000_000)
+    log_times = file_order_log_times(path)
+    assert len(log_times) == sum(expected.values())
+    assert inversions(log_times) == 0
 
 
 def test_recorded_samples_equal_the_published_ones_within_half_their_quantum(tmp_path: Path) -> None:
@@ -180,6 +182,7 @@ def test_session_metadata_holds_pseudonym_device_settings_and_software_version(t
     assert json.loads(records["session"]["settings_at_start"]) == {"assistance_left": 0.5}
     assert records["session"]["software_version"]
     assert records["recording"]["samples_written"] == "0"
+    assert records["foxglove"] == {"deviceName": "CW2-0002", "deviceId": "CW2-0002"}
 
 
 def test_blocks_whose_columns_change_mid_session_are_refused_and_counted(tmp_path: Path) -> None:

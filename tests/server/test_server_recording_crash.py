@@ -111,10 +111,15 @@ def test_recovery_rewrites_a_truncated_recording_into_a_complete_one_with_every_
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
         assert summary.statistics.message_count == sum(before.values())
-        assert {record.name for record in reader.iter_metadata()} == {"session"}
+        assert {record.name for record in reader.iter_metadata()} == {
+            "session",
+            "foxglove",
+            "recording",
+            "recovered",
+        }
     assert {topic: len(messages) for topic, messages in read_messages(path).items()} == before
     independent = node_check(path)
-    assert independent["complete"] and independent["monotonic"]
+    assert independent["complete"] and independent["monotonic"] and independent["file_order_monotonic"]
     assert independent["message_counts"] == before
     assert recover_recording(path) == path  # a complete file is left alone
 

@@ -14,7 +14,9 @@ from tests.server.server_helpers import API, DeviceHandle, Headers, TestClient
 from tests.server.test_server_recording_support import (
     assert_samples_match,
     expected_sample_counts,
+    file_order_log_times,
     heel_strike_count,
+    inversions,
     node_check,
     publish,
     read_messages,
@@ -57,6 +59,7 @@ def test_an_exported_session_opens_in_both_readers_with_exactly_the_published_co
     expected = expected_sample_counts(
         N_SAMPLES,
         {"/gait_events": heel_strike_count(rows), "/settings": 1, "/alarms": 1, "/setting_changes": 1},
+        link_block_samples=100,
     )
     topics = read_messages(path)
     assert {topic: len(messages) for topic, messages in topics.items()} == expected
@@ -66,9 +69,11 @@ def test_an_exported_session_opens_in_both_readers_with_exactly_the_published_co
     assert (change["requested_by"], change["requested"]["assistance_left"]) == ("therapist", 0.5)
     assert change["old"]["gait_period_s"] == change["requested"]["gait_period_s"] > 0
 
+    assert inversions(file_order_log_times(path)) == 0
+
     independent = node_check(path)
     assert independent["complete"] and not independent["truncated"]
-    assert independent["monotonic"]
+    assert independent["monotonic"] and independent["file_order_inversions"] == 0
     assert independent["json_errors"] == 0
     assert independent["message_counts"] == expected
     assert independent["summary"]["channel_message_counts"] == expected
@@ -76,7 +81,12 @@ def test_an_exported_session_opens_in_both_readers_with_exactly_the_published_co
     assert all(
         schema["encoding"] == "jsonschema" and schema["valid_json"] for schema in independent["schemas"]
     )
-    assert {"session", "recording"} <= set(independent["metadata"])
+    assert {"session", "recording", "foxglove"} <= set(independent["metadata"])
+    assert independent["metadata_records"]["foxglove"] == {"deviceName": "CW2-0001", "deviceId": "CW2-0001"}
+    summary = independent["summary"]
+    assert summary["message_count"] == sum(expected.values())
+    assert int(summary["message_start_time"]) == min(times[0][0] for times in topics.values())
+    assert int(summary["message_end_time"]) == max(times[-1][0] for times in topics.values())
     for topic, first in independent["first_log_time"].items():
         assert int(first) == topics[topic][0][0]
         assert int(independent["last_log_time"][topic]) == topics[topic][-1][0]

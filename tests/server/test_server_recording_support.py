@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import threading
@@ -51,6 +52,32 @@ def publish(hub: TelemetryHub, device_id: int, rows: FloatArray, size: int = 100
         hub.publish_samples(device_id, block)
 
 
+def publish_paced(hub: TelemetryHub, device_id: int, rows: FloatArray, clock: Any, size: int = 100) -> None:
+    """Publishes the rows as a device at real time would: ``clock`` (a ``FakeClock``) is moved on by each
+    block's duration (1 ms a sample) before the block arrives."""
+    for block in blocks(rows, size):
+        clock.advance(block.rows.shape[0] * 1e-3)
+        hub.publish_samples(device_id, block)
+
+
+class ScriptedClock:
+    """A wall clock in ns since the epoch that only moves when the script sets ``now_ns``."""
+
+    def __init__(self, now_ns: int) -> None:
+        self.now_ns = now_ns
+
+    def __call__(self) -> int:
+        return self.now_ns
+
+
+def record_paced(recorder: Any, rows: FloatArray, clock: ScriptedClock, size: int = 100) -> None:
+    """Feeds the rows to a recorder as a device at real time would (each block arrives when its last
+    sample is 1 ms old), moving ``clock``."""
+    for block in blocks(rows, size):
+        clock.now_ns += block.rows.shape[0] * 1_000_000
+        recorder.on_samples(1, block)
+
+
 def publish_returns(hub: TelemetryHub, device_id: int, rows: FloatArray, size: int) -> bool:
     """Publishes on another thread; True when every publish returned before a generous deadline.
 
@@ -68,13 +95,35 @@ def heel_strike_count(rows: FloatArray, columns: tuple[str, ...] = COLUMNS) -> i
     return sum(heel_strike_indices(rows[:, columns.index(f"{leg}_stance")]).size for leg in ("left", "right"))
 
 
-def expected_sample_counts(n_samples: int, n_events: dict[str, int] | None = None) -> dict[str, int]:
-    """Messages per topic of a contiguous recording of ``n_samples``: blocks of 100, review at 50 Hz,
-    poses every 33rd sample."""
+def expected_sample_counts(
+    n_samples: int, n_events: dict[str, int] | None = None, link_block_samples: int | None = None
+) -> dict[str, int]:
+    """Messages per topic of a contiguous recording of ``n_samples`` (1 ms apart from device time 0):
+    blocks of 100, review at 50 Hz, poses every 33rd sample; with ``link_block_samples``, the time map's
+    breakpoints too: one per link block that ends in a new 100 ms bin of device time."""
     counts = dict.fromkeys(GROUP_TOPICS, -(-n_samples // BLOCK_SAMPLES))
     counts |= {f"/review{topic}": -(-n_samples // REVIEW_DECIMATION) for topic in GROUP_TOPICS}
     counts["/tf"] = -(-n_samples // POSE_DECIMATION)
+    if link_block_samples is not None:
+        last_ms = [
+            min(end, n_samples) - 1
+            for end in range(link_block_samples, n_samples + link_block_samples, link_block_samples)
+        ]
+        counts["/time_sync"] = len({ms // 100 for ms in last_ms})
     return counts | (n_events or {})
+
+
+def file_order_log_times(path: Path) -> list[int]:
+    """Every message's log time in file order, every channel together (Python ``mcap`` reader)."""
+    with path.open("rb") as stream:
+        return [
+            message.log_time for _s, _c, message in make_reader(stream).iter_messages(log_time_order=False)
+        ]
+
+
+def inversions(log_times: list[int]) -> int:
+    """Messages whose log time is earlier than the one just before them in the file."""
+    return sum(1 for before, after in itertools.pairwise(log_times) if after < before)
 
 
 def read_messages(path: Path, *, truncated: bool = False) -> dict[str, list[tuple[int, dict[str, Any]]]]:

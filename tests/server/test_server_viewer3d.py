@@ -44,12 +44,19 @@ from tests.server.server_helpers import (
     API,
     PATIENT,
     DeviceHandle,
+    FakeClock,
     Headers,
     TestClient,
     new_session,
     register_device,
 )
-from tests.server.test_server_recording_support import blocks, publish, simulated_samples
+from tests.server.test_server_recording_support import (
+    ScriptedClock,
+    publish,
+    publish_paced,
+    record_paced,
+    simulated_samples,
+)
 
 LENGTH_M = 0.4
 VIEWER = f"{API}/viewer3d"
@@ -456,10 +463,13 @@ REPLAY_SAMPLES = 2_000
 
 
 def _record(path: Path, rows: np.ndarray) -> None:
-    recorder = SessionRecorder(path.open("wb"), SessionInfo(1, 1, "P-1", "CW2-1"), fsync=False)
+    """Records the rows as they arrive from a device at real time (an injected receive clock)."""
+    clock = ScriptedClock(1_772_355_600 * 10**9)
+    recorder = SessionRecorder(
+        path.open("wb"), SessionInfo(1, 1, "P-1", "CW2-1"), fsync=False, clock_ns=clock
+    )
     recorder.start()
-    for block in blocks(rows, 100):
-        recorder.on_samples(1, block)
+    record_paced(recorder, rows, clock)
     recorder.close()
 
 
@@ -514,9 +524,10 @@ def test_replay_plays_a_stopped_sessions_recording_at_its_pace_and_refuses_while
     therapist_headers: Headers,
     device: DeviceHandle,
     running_session_id: int,
+    clock: FakeClock,
 ) -> None:
     rows = simulated_samples(REPLAY_SAMPLES)
-    publish(app.state.hub, device.id, rows)
+    publish_paced(app.state.hub, device.id, rows, clock)  # the recording's clock is the server's
     assert app.state.recordings.wait_idle(running_session_id)
     running = _replay(client, viewer_headers, running_session_id)
     assert running.status_code == 409 and "RUNNING" in running.text
@@ -600,12 +611,13 @@ def test_replaying_one_session_leaves_another_sessions_live_scene_alone(
     therapist2_headers: Headers,
     viewer_headers: Headers,
     ward: Ward,
+    clock: FakeClock,
 ) -> None:
     viewer: Viewer3D = app.state.viewer3d
     hub: TelemetryHub = app.state.hub
     assert client.post(f"{API}/sessions/{ward.a}/start", headers=therapist_headers).status_code == 200
     rows = simulated_samples(REPLAY_SAMPLES)
-    publish(hub, ward.device_a.id, rows)
+    publish_paced(hub, ward.device_a.id, rows, clock)
     assert app.state.recordings.wait_idle(ward.a)
     assert client.post(f"{API}/sessions/{ward.a}/stop", headers=therapist_headers).status_code == 200
     _follow(client, therapist2_headers, ward.b)

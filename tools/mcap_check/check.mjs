@@ -3,8 +3,10 @@
 // Reads the file as a stream with @mcap/core (zstd/lz4 from @mcap/support), so a truncated file gives
 // what it holds. Prints channels, schemas (and whether each schema parses as JSON), message counts and
 // first/last log_time (ns, as strings) per topic, whether log_time never decreases within a topic,
-// the samples held by block messages (sum of their `n`), metadata names, JSON payload parse errors,
-// and, for a complete file, the summary's statistics read back through the indexed reader.
+// whether it never decreases in file order over every channel together (and how often it does), the
+// samples held by block messages (sum of their `n`), metadata names and records, JSON payload parse
+// errors, and, for a complete file, the summary's statistics and the largest chunk (uncompressed)
+// read back through the indexed reader.
 import { open } from "node:fs/promises";
 import { McapIndexedReader, McapStreamReader } from "@mcap/core";
 import { loadDecompressHandlers } from "@mcap/support";
@@ -24,7 +26,10 @@ const first = {};
 const last = {};
 const samples = {};
 const metadata = [];
+const metadataRecords = {};
 let monotonic = true;
+let fileOrderInversions = 0;
+let lastInFile;
 let jsonErrors = 0;
 let footer = false;
 const decoder = new TextDecoder();
@@ -55,6 +60,8 @@ function take(record) {
       if (first[topic] === undefined) first[topic] = record.logTime;
       if (last[topic] !== undefined && record.logTime < last[topic]) monotonic = false;
       last[topic] = record.logTime;
+      if (lastInFile !== undefined && record.logTime < lastInFile) fileOrderInversions += 1;
+      lastInFile = record.logTime;
       try {
         const body = JSON.parse(decoder.decode(record.data));
         if (typeof body.n === "number" && body.counts !== undefined) samples[topic] = (samples[topic] ?? 0) + body.n;
@@ -65,6 +72,7 @@ function take(record) {
     }
     case "Metadata":
       metadata.push(record.name);
+      metadataRecords[record.name] = Object.fromEntries(record.metadata);
       break;
     case "Footer":
       footer = true;
@@ -107,6 +115,10 @@ if (footer) {
     message_count: Number(stats?.messageCount ?? 0),
     chunk_count: Number(stats?.chunkCount ?? 0),
     channel_message_counts: perTopic,
+    message_start_time: (stats?.messageStartTime ?? 0n).toString(),
+    message_end_time: (stats?.messageEndTime ?? 0n).toString(),
+    chunk_indexes: indexed.chunkIndexes.length,
+    max_chunk_uncompressed_bytes: Math.max(0, ...indexed.chunkIndexes.map((c) => Number(c.uncompressedSize))),
   };
   await handle.close();
 }
@@ -121,8 +133,11 @@ console.log(
     first_log_time: str(first),
     last_log_time: str(last),
     monotonic,
+    file_order_monotonic: fileOrderInversions === 0,
+    file_order_inversions: fileOrderInversions,
     samples,
     metadata,
+    metadata_records: metadataRecords,
     json_errors: jsonErrors,
     complete: footer && reader.done(),
     truncated: truncated || !footer,
