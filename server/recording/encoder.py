@@ -203,6 +203,12 @@ class BlockEncoder:
         if rows.shape[0] == 0:
             return []
         device_s = self.device_times_s(rows)
+        restarts = np.flatnonzero(np.diff(device_s) <= 0) + 1
+        if restarts.size:  # the device restarted inside this block: each part on its own segment
+            messages: list[EncodedMessage] = []
+            for start, stop in itertools.pairwise([0, *restarts.tolist(), rows.shape[0]]):
+                messages.extend(self.add(rows[start:stop], receive_time_ns, floor_ns))
+            return messages
         log_ns, point = self._time_map.map(device_s, receive_time_ns, floor_ns)
         messages = self._time_sync(point)
         messages.extend(self._review(rows, log_ns))
