@@ -57,7 +57,8 @@ def has_footer(path: Path) -> bool:
 def _describe(error: BaseException) -> str:
     """A readable reason, even for errors without a message (``EndOfFile()``)."""
     text = str(error)
-    name = type(error).__name__
+    kind = type(error)
+    name = kind.__name__ if kind.__module__ == "builtins" else f"{kind.__module__}.{kind.__name__}"
     return f"{name}: {text}" if text else f"{name}: the file ends inside a record"
 
 
@@ -87,6 +88,7 @@ class _Recovery:
         self.changes_added = 0
 
     def copy(self, source: Path) -> None:
+        self.seen.changes_in_file = _changes_in(source)
         with source.open("rb") as stream:
             try:
                 for record in StreamReader(stream, skip_magic=False).records:
@@ -124,10 +126,7 @@ class _Recovery:
         self.out.write(channel_id, record.log_time, record.data, publish_time_ns=record.publish_time)
         self.seen.messages += 1
         self.seen.last_log_time_ns = max(self.seen.last_log_time_ns, record.log_time)
-        if topic == SETTING_CHANGES_TOPIC:
-            body = _json(record.data)
-            self.seen.changes_in_file.add((body.get("change_id"), body.get("state")))
-        elif topic == self.seen.sample_topic:
+        if topic == self.seen.sample_topic:
             self.seen.samples += int(_json(record.data).get("n", 0))
 
     def write_changes_until(self, log_time_ns: int | None) -> None:
@@ -147,6 +146,26 @@ class _Recovery:
 
 _BLOCK_TOPICS = tuple(f"/{group}" for group in GROUPS)
 """Full-rate block topics; the first one present counts the samples."""
+
+
+def _changes_in(source: Path) -> set[tuple[Any, Any]]:
+    """(change id, state) of every setting change the readable part of a file holds (a first pass: the
+    database's changes are merged in before the file's own of the same moment come up)."""
+    topics: dict[int, str] = {}
+    keys: set[tuple[Any, Any]] = set()
+    with source.open("rb") as stream:
+        try:
+            for record in StreamReader(stream, skip_magic=False).records:
+                if isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message) and topics.get(record.channel_id) == SETTING_CHANGES_TOPIC:
+                    body = _json(record.data)
+                    keys.add((body.get("change_id"), body.get("state")))
+                elif isinstance(record, Footer):
+                    break
+        except _TRUNCATION_ERRORS:
+            pass  # the copy says where and why
+    return keys
 
 
 def _json(data: bytes) -> dict[str, Any]:
