@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,8 @@ from cowalk.simulator.settings import DeviceSettings
 from cowalk.simulator.telemetry import COLUMNS
 from cowalk_cli.arg_types import percent, positive_float, whole_number
 from cowalk_cli.output import print_json, print_table, progress
-from cowalk_cli.telemetry_files import check_output_path, write_telemetry
+from cowalk_cli.sim_recording import write_recording
+from cowalk_cli.telemetry_files import check_output_path, is_recording_path, write_telemetry
 
 PAPER_PEAK_MEAN_PULLEY_TORQUE_NM = 8.09
 """Paper §IV: the largest averaged pulley torque of the experiment."""
@@ -36,7 +38,11 @@ def register(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--mass", type=positive_float, help="wearer's mass in kg (default 62)")
     run.add_argument("--height", type=positive_float, help="wearer's height in m (default 1.70)")
     run.add_argument("--seed", type=int, help="random seed (default 0)")
-    run.add_argument("--out", type=Path, help="write the 1 kHz time series (.csv, .csv.gz or .npz)")
+    run.add_argument(
+        "--out",
+        type=Path,
+        help="write the 1 kHz time series (.csv, .csv.gz or .npz), or record it as the server does (.mcap)",
+    )
     run.add_argument("--plot", type=Path, help="draw the paper's Figs. 9-10 for the right leg to this PNG")
     run.add_argument("--json", action="store_true", help="print JSON")
     run.set_defaults(handler=run_sim)
@@ -131,11 +137,16 @@ def run_sim(args: argparse.Namespace) -> int:
     protocol = build_protocol(args)
     if not args.json:
         progress(COMPILE_NOTICE)
+    start_ns = time.time_ns()
     run = run_experiment(protocol, progress=None if args.json else _progress)
     if not args.json:
         print(file=sys.stderr)
     payload = summary_payload(run)
-    if args.out is not None:
+    if args.out is not None and is_recording_path(args.out):
+        settings = run.protocol.config.settings
+        write_recording(args.out, COLUMNS, run.telemetry.samples, settings, start_ns)
+        payload["out"] = str(args.out)
+    elif args.out is not None:
         write_telemetry(args.out, COLUMNS, run.telemetry.samples, run.telemetry.heel_strikes)
         payload["out"] = str(args.out)
     if args.plot is not None:

@@ -1,4 +1,5 @@
-"""Writing simulated telemetry to files a researcher opens: CSV (optionally gzip) or NumPy .npz."""
+"""Writing simulated telemetry to files a researcher opens: CSV (optionally gzip) or NumPy .npz (and which
+name asks for an MCAP recording, written by ``sim_recording``)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ import numpy.typing as npt
 
 from cowalk.errors import CowalkError
 
-FORMATS = (".csv", ".csv.gz", ".npz")
+FORMATS = (".csv", ".csv.gz", ".npz", ".mcap")
+RECORDING_FORMAT = ".mcap"
+"""Written by ``sim_recording`` through the server's session recorder, not here."""
 
 
 class OutputFormatError(CowalkError):
@@ -33,6 +36,11 @@ def check_output_path(path: Path) -> None:
     _format_of(path)
 
 
+def is_recording_path(path: Path) -> bool:
+    """Whether the name asks for an MCAP session recording."""
+    return _format_of(path) == RECORDING_FORMAT
+
+
 def write_telemetry(
     path: Path,
     columns: tuple[str, ...],
@@ -46,6 +54,8 @@ def write_telemetry(
     leg 0 right / 1 left).
     """
     fmt = _format_of(path)
+    if fmt == RECORDING_FORMAT:
+        raise OutputFormatError(f"{path.name!r} is a recording: write it with cowalk_cli.sim_recording")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial")
     if fmt == ".npz":

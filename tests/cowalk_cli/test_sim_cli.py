@@ -9,8 +9,15 @@ from typing import Any
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from cowalk.simulator.telemetry import COLUMNS
+from tests.server.test_server_recording_support import (
+    file_order_log_times,
+    inversions,
+    node_check,
+    read_messages,
+)
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
@@ -73,6 +80,27 @@ def test_overrides_reach_the_simulated_session(tmp_path: Path) -> None:
         first = handle.readline().strip().split(",")
     assert header == list(COLUMNS)
     assert float(first[header.index("gait_period_s")]) == pytest.approx(1.2)
+
+
+def test_an_mcap_out_records_the_walk_through_the_servers_recorder_in_log_time_order(tmp_path: Path) -> None:
+    out = tmp_path / "walk.mcap"
+    summary = run_json("--strides", "2", "--assist-left", "40", "--out", str(out))
+    n_samples = round(summary["simulated_time_s"] * 1000)
+    topics = read_messages(out)
+    assert sum(body["n"] for _, body in topics["/joints"]) == n_samples
+    assert {"/tf", "/time_sync", "/review/joints", "/gait_events"} <= set(topics)
+    # received as a real-time device's link delivers it: the log times span the walk's device time
+    first_ns, last_ns = topics["/joints"][0][1]["t0_ns"], topics["/joints"][-1][1]["last_ns"]
+    assert last_ns - first_ns == (n_samples - 1) * 1_000_000
+    assert inversions(file_order_log_times(out)) == 0
+    with out.open("rb") as stream:
+        records = {record.name: record.metadata for record in make_reader(stream).iter_metadata()}
+    assert records["foxglove"] == {"deviceName": "simulated", "deviceId": "simulated"}
+    assert json.loads(records["session"]["settings_at_start"])["assistance_left"] == pytest.approx(0.4)
+    assert records["recording"]["samples_written"] == str(n_samples)
+    independent = node_check(out)
+    assert independent["complete"] and independent["file_order_inversions"] == 0
+    assert not list(tmp_path.glob("*.partial"))
 
 
 def test_the_same_seed_gives_the_same_summary() -> None:
