@@ -5,6 +5,8 @@ every record it can read (schemas, channels, messages, metadata) into a new file
 footer, then replaces the original. It finishes what the recorder could not: the setting changes the
 database holds that the file lacks are merged in at their log times, and the file gets the
 ``recording`` metadata (what it holds) and a ``recovered`` mark (when, why, where the data ended).
+A file written before recordings were in log-time order comes out in order too: a message earlier than
+one already copied is written at that one's log time (counted in ``recording.log_times_raised``).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from server.core.clock import utc_now
 from server.recording.channels import GROUPS, SETTING_CHANGES_TOPIC, event_channels
 from server.recording.errors import UnreadableRecordingError
 from server.recording.mcap_file import McapFile
-from server.recording.recorder import SettingChangeRecord, event_bytes
+from server.recording.records import SettingChangeRecord, event_bytes
 
 logger = logging.getLogger(__name__)
 

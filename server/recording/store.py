@@ -11,7 +11,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import BinaryIO, Protocol
 
-from server.recording.recorder import SettingChangeRecord
+from server.recording.records import SettingChangeRecord
 from server.recording.recovery import has_footer, recover_recording
 
 RECORDINGS_DIRNAME = "recordings"
