@@ -9,8 +9,8 @@ from fastapi import FastAPI
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.db.models import AuditEntry
-from tests.server.server_helpers import API, DeviceHandle, Headers, TestClient
+from server.db.models import AuditEntry, SettingChange
+from tests.server.server_helpers import API, DeviceHandle, FakeClock, Headers, TestClient, set_settings
 from tests.server.test_server_recording_support import (
     assert_samples_match,
     expected_sample_counts,
@@ -19,6 +19,7 @@ from tests.server.test_server_recording_support import (
     inversions,
     node_check,
     publish,
+    publish_paced,
     read_messages,
     simulated_samples,
 )
@@ -133,3 +134,33 @@ def test_export_is_409_while_the_session_is_still_being_recorded(
 
 def test_export_needs_a_login(client: TestClient, recorded_session_id: int) -> None:
     assert client.get(f"{API}/sessions/{recorded_session_id}/export").status_code == 401
+
+
+def test_a_setting_change_told_through_the_service_hook_is_recorded_when_told_and_not_again_at_stop(
+    app: FastAPI,
+    client: TestClient,
+    db: Session,
+    clock: FakeClock,
+    therapist_headers: Headers,
+    device: DeviceHandle,
+    running_session_id: int,
+    tmp_path: Path,
+) -> None:
+    publish_paced(app.state.hub, device.id, simulated_samples(1000), clock)
+    response = set_settings(client, therapist_headers, running_session_id, 55, 50, 2.0)
+    assert response.status_code == 202
+    change = db.get(SettingChange, response.json()["id"])
+    assert change is not None
+    told = clock()
+    app.state.recordings.record_setting_change(db, change)  # as the settings route will, after its commit
+    publish_paced(app.state.hub, device.id, simulated_samples(2000)[1000:], clock)
+    stopped = clock()
+    app.state.recordings.stop(running_session_id)
+    path = download(client, therapist_headers, running_session_id, tmp_path / "hooked.mcap")
+    written = {body["change_id"]: log_ns for log_ns, body in read_messages(path)["/setting_changes"]}
+    first_change = min(written)  # the start settings: not told live, so written at the stop
+    assert written == {
+        first_change: round(stopped.timestamp() * 1e6) * 1000,
+        change.id: round(told.timestamp() * 1e6) * 1000,
+    }
+    assert inversions(file_order_log_times(path)) == 0
