@@ -88,6 +88,7 @@ class SessionRecorder:
         chunk_size_bytes: bound of a chunk's uncompressed records, bytes.
         fsync: fsync after every chunk (power-loss safety; a killed process loses nothing written).
         clock_ns: wall clock in ns since the epoch (the receive time of blocks and events).
+        monotonic_s: the clock of the chunk and idle timers, s.
     """
 
     def __init__(
@@ -101,8 +102,10 @@ class SessionRecorder:
         chunk_size_bytes: int = CHUNK_SIZE_BYTES,
         fsync: bool = True,
         clock_ns: Callable[[], int] = time.time_ns,
+        monotonic_s: Callable[[], float] = time.monotonic,
     ) -> None:
         self.info = info
+        self._monotonic_s = monotonic_s
         self._stream = stream
         self._file = McapFile(stream, chunk_size_bytes=chunk_size_bytes)
         self._on_trouble = on_trouble
@@ -127,7 +130,7 @@ class SessionRecorder:
         self._changes_recorded: set[tuple[Any, Any]] = set()
         self._chunk_opened_s: float | None = None
         self._chunk_samples = 0
-        self._last_sample_s = time.monotonic()
+        self._last_sample_s = self._monotonic_s()
         self._samples_received = 0
         self._blocks_rejected = 0
         self._closed = False
@@ -173,6 +176,7 @@ class SessionRecorder:
     # --- writer thread ----------------------------------------------------------------------------
     def _handle(self, item: _Item) -> None:
         if isinstance(item, _Event):
+            self._maybe_go_quiet()  # events alone may keep the queue from ever going idle
             self._merger.push([EncodedMessage(item.topic, item.receive_time_ns, event_bytes(item.body))])
             if item.topic == SETTING_CHANGES_TOPIC:
                 self._changes_recorded.add((item.body.get("change_id"), item.body.get("state")))
@@ -182,7 +186,7 @@ class SessionRecorder:
 
     def _handle_samples(self, item: _Samples) -> None:
         block = item.block
-        self._last_sample_s = time.monotonic()
+        self._last_sample_s = self._monotonic_s()
         if self._encoder is None:
             self._encoder = BlockEncoder(block.columns)
             for spec in sample_channels(block.columns):
@@ -220,19 +224,21 @@ class SessionRecorder:
         if self._chunk_opened_s is None:
             return
         if self._chunk_samples >= self._chunk_max_samples or (
-            time.monotonic() - self._chunk_opened_s >= self._chunk_data_s
+            self._monotonic_s() - self._chunk_opened_s >= self._chunk_data_s
         ):
             self._close_chunk()
 
     def _idle(self) -> None:
-        if self._quiet:
+        if not self._maybe_go_quiet():
             self._maybe_close_chunk()
-            return
-        if time.monotonic() - self._last_sample_s >= IDLE_FLUSH_S:
-            self._go_quiet()  # no samples for a while: the partial block and all held back, now
-            self._close_chunk()
-        else:
-            self._maybe_close_chunk()
+
+    def _maybe_go_quiet(self) -> bool:
+        """After ``IDLE_FLUSH_S`` without samples: the partial block and all held back, now; True if so."""
+        if self._quiet or self._monotonic_s() - self._last_sample_s < IDLE_FLUSH_S:
+            return False
+        self._go_quiet()
+        self._close_chunk()
+        return True
 
     def _go_quiet(self) -> None:
         if self._encoder is not None:
@@ -248,7 +254,7 @@ class SessionRecorder:
             self._file.write(channel_id, message.log_time_ns, message.payload)
             self._chunk_samples += message.samples
         if messages and self._chunk_opened_s is None:
-            self._chunk_opened_s = time.monotonic()
+            self._chunk_opened_s = self._monotonic_s()
 
     def _close_chunk(self) -> None:
         self._file.close_chunk()

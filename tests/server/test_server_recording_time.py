@@ -18,7 +18,14 @@ import pytest
 
 from cowalk.simulator.telemetry import COLUMNS
 from server.live.hub import SampleBlock
-from server.recording.recorder import RecordingStats, SessionInfo, SessionRecorder, SettingChangeRecord
+from server.recording.recorder import (
+    CHUNK_DATA_S,
+    IDLE_FLUSH_S,
+    RecordingStats,
+    SessionInfo,
+    SessionRecorder,
+    SettingChangeRecord,
+)
 from server.recording.time_sync import MAX_RATE, MIN_RATE
 from tests.server.test_server_recording_support import (
     ScriptedClock,
@@ -259,4 +266,42 @@ def test_blocks_that_arrive_at_one_instant_are_spread_at_the_least_rate_and_a_la
     # review and pose) rather than before it
     assert topics["/events"] == [(review[-1], {"type": "status"})]
     assert stats.log_times_raised == 1
+    assert inversions(file_order_log_times(path)) == 0
+
+
+class Stopwatch:
+    """An injected monotonic clock, s, moved by the test."""
+
+    def __init__(self) -> None:
+        self.now_s = 0.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+def test_events_alone_after_the_samples_stop_write_the_held_back_block_and_themselves_without_a_close(
+    tmp_path: Path,
+) -> None:
+    clock, stopwatch = ScriptedClock(START_NS), Stopwatch()
+    path = tmp_path / "quiet.mcap"
+    recorder = SessionRecorder(
+        path.open("wb"), INFO, max_queue_items=10_000, fsync=False, clock_ns=clock, monotonic_s=stopwatch
+    )
+    recorder.start()
+    record_paced(recorder, simulated_samples(250), clock, size=LINK_BLOCK)  # 2 blocks and a half
+    assert recorder.wait_idle()
+    assert sum(body["n"] for _, body in read_messages(path, truncated=True).get("/joints", [])) < 250
+    stopwatch.now_s += IDLE_FLUSH_S  # the device went quiet; status events keep coming
+    clock.now_ns += 10**9
+    recorder.on_event(1, {"type": "status", "n": 1})
+    assert recorder.wait_idle()
+    assert sum(body["n"] for _, body in read_messages(path, truncated=True)["/joints"]) == 250
+    first_ns = clock.now_ns
+    stopwatch.now_s += CHUNK_DATA_S  # the events' chunk has been open this long when the next one comes
+    clock.now_ns += 10**9
+    recorder.on_event(1, {"type": "status", "n": 2})
+    assert recorder.wait_idle()
+    # the chunk holding the first is closed by then (by the idle timer or by the next event's write)
+    assert read_messages(path, truncated=True)["/events"][0] == (first_ns, {"type": "status", "n": 1})
+    recorder.close()
     assert inversions(file_order_log_times(path)) == 0
