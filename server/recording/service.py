@@ -2,8 +2,10 @@
 
 The app holds one (``app.state.recordings``). Whoever starts a session on a device calls
 ``start(session_info(db, session))`` once the session is RUNNING; whoever stops it calls
-``stop(session_id)``. At app start-up ``recover_after_restart`` rewrites recordings cut short by a
-crash and marks their sessions RECOVERED.
+``stop(session_id)``; whoever requests or applies a setting change calls
+``record_setting_change(db, change)`` after committing it, so it is recorded when it happens. At app
+start-up ``recover_after_restart`` rewrites recordings cut short by a crash (with the session's setting
+changes from the database) and marks their sessions RECOVERED.
 """
 
 from __future__ import annotations
@@ -332,7 +334,7 @@ class RecordingService:
         if not self.store.exists(session_id):
             raise NotFoundError("recording of session", session_id)
         if not self.store.is_complete(session_id):
-            self._recover(session_id, utc_now())
+            self._recover(session_id, self._clock())
         return self.store.open_for_read(session_id), self.store.size_bytes(session_id)
 
     def _recover(self, session_id: int, now: datetime, factory: sessionmaker[Session] | None = None) -> None:
