@@ -305,3 +305,22 @@ def test_events_alone_after_the_samples_stop_write_the_held_back_block_and_thems
     assert read_messages(path, truncated=True)["/events"][0] == (first_ns, {"type": "status", "n": 1})
     recorder.close()
     assert inversions(file_order_log_times(path)) == 0
+
+
+def test_samples_without_a_device_time_are_put_one_period_after_the_previous_and_keep_their_block(
+    tmp_path: Path,
+) -> None:
+    rows = np.array(simulated_samples(1000))
+    rows[230:260, COLUMNS.index("time_s")] = np.nan  # the bridge had no cycle count for these
+    clock = ScriptedClock(START_NS)
+    path = tmp_path / "gaps.mcap"
+    recorder = SessionRecorder(path.open("wb"), INFO, max_queue_items=10_000, fsync=False, clock_ns=clock)
+    recorder.start()
+    record_paced(recorder, rows, clock, size=LINK_BLOCK)
+    recorder.close()
+    topics = read_messages(path)
+    assert [body["n"] for _, body in topics["/joints"]] == [100] * 10  # no block was cut at them
+    review = topics["/review/torso_gait"]
+    assert review[12][1]["time_s"] is None  # sample 240 has none, and its log time is the real-time one
+    assert review[12][0] - review[11][0] == 20_000_000
+    assert inversions(file_order_log_times(path)) == 0
