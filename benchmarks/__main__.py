@@ -16,7 +16,6 @@ from benchmarks import (  # noqa: E402
     bench_recording,
     bench_simulator,
     bench_stop_under_load,
-    bench_control_loop,
     bench_web,
 )
 

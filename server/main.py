@@ -149,7 +149,9 @@ def create_app(
         recordings_store,
         settings.data_dir / REPORTS_DIRNAME,
         session_factory=database.session_factory,
+        clock=clock,
     )
+    app.state.device_links.on_setting_changes = app.state.recordings.record_setting_changes
     # The last added runs first: CORS (so refusals carry its headers), then the body limit, then the
     # cross-site check.
     app.add_middleware(CrossSiteRequestGuard, allowed_origins=settings.allowed_origins)

@@ -93,6 +93,7 @@ class DeviceLink:
         self._reconciled = asyncio.Event()
         self._urgent_ids: set[int] = set()
         self._answered: set[int] = set()
+        self._background: set[asyncio.Task[None]] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
 
     @property
@@ -297,6 +298,12 @@ class DeviceLink:
     def _publish(self, events: list[Event]) -> None:
         for event in events:
             self.hub.publish_event(self.device.id, event)
+        if any("change_id" in event for event in events):
+            task = asyncio.get_running_loop().create_task(
+                run_in_threadpool(self.supervisor.setting_changes_settled, events)
+            )
+            self._background.add(task)
+            task.add_done_callback(self._background.discard)
 
     # -- send --------------------------------------------------------------------------------------
 

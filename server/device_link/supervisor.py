@@ -129,6 +129,8 @@ class LinkSupervisor:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._urgent = 0
+        self.on_setting_changes: Callable[[list[int]], None] | None = None
+        """Told (on a worker thread) the ids of setting changes the device's word changed: the recorder."""
         self._next_expiry_s = 0.0
         self._expiry_failures = 0
 
@@ -328,7 +330,21 @@ class LinkSupervisor:
         events = store.expire_due(self.session_factory, self.clock)
         for device_id, event in events:
             self.hub.publish_event(device_id, event)
+        self.setting_changes_settled([event for _, event in events])
         return len(events)
+
+    def setting_changes_settled(self, events: list[dict[str, Any]]) -> None:
+        """Hands the setting changes named in ``events`` to ``on_setting_changes`` (blocking: a thread)."""
+        ids = [
+            int(e["change_id"])
+            for e in events
+            if e.get("type", "").startswith("settings_") and "change_id" in e
+        ]
+        if ids and self.on_setting_changes is not None:
+            try:
+                self.on_setting_changes(ids)
+            except Exception:
+                logger.exception("recording setting changes %s failed", ids)
 
     def close(self) -> None:
         """Stop the watchdog thread (at app shutdown)."""

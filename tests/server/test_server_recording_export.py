@@ -9,14 +9,17 @@ from fastapi import FastAPI
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.db.models import AuditEntry
-from tests.server.server_helpers import API, DeviceHandle, Headers, TestClient
+from server.db.models import AuditEntry, SettingChange
+from tests.server.server_helpers import API, DeviceHandle, FakeClock, Headers, TestClient, set_settings
 from tests.server.test_server_recording_support import (
     assert_samples_match,
     expected_sample_counts,
+    file_order_log_times,
     heel_strike_count,
+    inversions,
     node_check,
     publish,
+    publish_paced,
     read_messages,
     simulated_samples,
 )
@@ -57,6 +60,7 @@ def test_an_exported_session_opens_in_both_readers_with_exactly_the_published_co
     expected = expected_sample_counts(
         N_SAMPLES,
         {"/gait_events": heel_strike_count(rows), "/settings": 1, "/alarms": 1, "/setting_changes": 1},
+        link_block_samples=100,
     )
     topics = read_messages(path)
     assert {topic: len(messages) for topic, messages in topics.items()} == expected
@@ -66,9 +70,11 @@ def test_an_exported_session_opens_in_both_readers_with_exactly_the_published_co
     assert (change["requested_by"], change["requested"]["assistance_left"]) == ("therapist", 0.5)
     assert change["old"]["gait_period_s"] == change["requested"]["gait_period_s"] > 0
 
+    assert inversions(file_order_log_times(path)) == 0
+
     independent = node_check(path)
     assert independent["complete"] and not independent["truncated"]
-    assert independent["monotonic"]
+    assert independent["monotonic"] and independent["file_order_inversions"] == 0
     assert independent["json_errors"] == 0
     assert independent["message_counts"] == expected
     assert independent["summary"]["channel_message_counts"] == expected
@@ -76,7 +82,12 @@ def test_an_exported_session_opens_in_both_readers_with_exactly_the_published_co
     assert all(
         schema["encoding"] == "jsonschema" and schema["valid_json"] for schema in independent["schemas"]
     )
-    assert {"session", "recording"} <= set(independent["metadata"])
+    assert {"session", "recording", "foxglove"} <= set(independent["metadata"])
+    assert independent["metadata_records"]["foxglove"] == {"deviceName": "CW2-0001", "deviceId": "CW2-0001"}
+    summary = independent["summary"]
+    assert summary["message_count"] == sum(expected.values())
+    assert int(summary["message_start_time"]) == min(times[0][0] for times in topics.values())
+    assert int(summary["message_end_time"]) == max(times[-1][0] for times in topics.values())
     for topic, first in independent["first_log_time"].items():
         assert int(first) == topics[topic][0][0]
         assert int(independent["last_log_time"][topic]) == topics[topic][-1][0]
@@ -123,3 +134,33 @@ def test_export_is_409_while_the_session_is_still_being_recorded(
 
 def test_export_needs_a_login(client: TestClient, recorded_session_id: int) -> None:
     assert client.get(f"{API}/sessions/{recorded_session_id}/export").status_code == 401
+
+
+def test_a_setting_change_told_through_the_service_hook_is_recorded_when_told_and_not_again_at_stop(
+    app: FastAPI,
+    client: TestClient,
+    db: Session,
+    clock: FakeClock,
+    therapist_headers: Headers,
+    device: DeviceHandle,
+    running_session_id: int,
+    tmp_path: Path,
+) -> None:
+    publish_paced(app.state.hub, device.id, simulated_samples(1000), clock)
+    response = set_settings(client, therapist_headers, running_session_id, 55, 50, 2.0)
+    assert response.status_code == 202
+    change = db.get(SettingChange, response.json()["id"])
+    assert change is not None
+    told = clock()
+    app.state.recordings.record_setting_change(db, change)  # as the settings route will, after its commit
+    publish_paced(app.state.hub, device.id, simulated_samples(2000)[1000:], clock)
+    stopped = clock()
+    app.state.recordings.stop(running_session_id)
+    path = download(client, therapist_headers, running_session_id, tmp_path / "hooked.mcap")
+    written = {body["change_id"]: log_ns for log_ns, body in read_messages(path)["/setting_changes"]}
+    first_change = min(written)  # the start settings: not told live, so written at the stop
+    assert written == {
+        first_change: round(stopped.timestamp() * 1e6) * 1000,
+        change.id: round(told.timestamp() * 1e6) * 1000,
+    }
+    assert inversions(file_order_log_times(path)) == 0

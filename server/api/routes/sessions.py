@@ -302,6 +302,7 @@ def change_settings(
     requested = SettingTargets(body.assistance_left_pct, body.assistance_right_pct, body.gait_speed_km_h)
     change = setting_changes.request_settings(db, clock, sink, user, session, patient, requested)
     request.app.state.device_links.wake(session.device_id)
+    request.app.state.recordings.record_setting_change(db, change)
     return change_public(db, change, patient.stride_length_m)
 
 
