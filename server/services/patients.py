@@ -31,6 +31,8 @@ PRESCRIPTION_FIELDS = (
     "gait_speed_min_km_h",
     "gait_speed_max_km_h",
 )
+STRIDE_DECIMALS = 2
+"""A stride length derived from the height is stored to 0.01 m."""
 PATIENT_FIELDS = ("body_mass_kg", "height_m", "paretic_side", "stride_length_m", *PRESCRIPTION_FIELDS)
 
 
@@ -105,7 +107,9 @@ def create_patient(db: Session, clock: Clock, actor: User, data: PatientCreate) 
     """
     values = data.model_dump()
     if values["stride_length_m"] is None:
-        values["stride_length_m"] = default_stride_length_m(values["height_m"])
+        # The estimate is good to a few cm at best; stored to the 0.01 m the dashboard's input steps in, so
+        # the stored value can be saved back unchanged.
+        values["stride_length_m"] = round(default_stride_length_m(values["height_m"]), STRIDE_DECIMALS)
     check_prescription(values)
     now = clock()
     patient = PatientRepository(db).add(

@@ -35,8 +35,17 @@ def test_stride_length_defaults_to_two_steps_of_0_413_height(
     body = {**PATIENT, "stride_length_m": None}
     response = client.post(f"{API}/patients", json=body, headers=therapist_headers)
     assert response.status_code == 201, response.text
-    assert response.json()["stride_length_m"] == pytest.approx(2 * 0.413 * 1.70)
+    assert response.json()["stride_length_m"] == round(2 * 0.413 * 1.70, 2)
     assert pytest.approx(0.826) == STRIDE_PER_HEIGHT
+
+
+def test_a_derived_stride_length_is_stored_to_the_centimetre(
+    client: TestClient, therapist_headers: Headers
+) -> None:
+    body = {**PATIENT, "height_m": 1.72, "stride_length_m": None}  # 0.826 × 1.72 = 1.42072 m
+    response = client.post(f"{API}/patients", json=body, headers=therapist_headers)
+    assert response.status_code == 201, response.text
+    assert response.json()["stride_length_m"] == 1.42
 
 
 def test_speed_bounds_follow_the_device_gait_period_bounds() -> None:
