@@ -2,13 +2,17 @@ import { describe, expect, it } from "vitest";
 import { errorFromBody, liveUrl } from "./client";
 
 describe("errorFromBody", () => {
-  it("names each refused field and its message from a 422", () => {
-    const error = errorFromBody(422, {
-      detail: [{ loc: ["body", "gait_speed_km_h"], msg: "must be at most 4.5 km/h", bound: { max: 4.5 } }],
-    });
+  it("names each refused field by its label, with the value sent, from a 422", () => {
+    const error = errorFromBody(
+      422,
+      { detail: [{ loc: ["body", "gait_speed_km_h"], msg: "gait_speed_km_h: must be at most 4.5 km/h", type: "prescription", bound: { min: 1, max: 4.5 } }] },
+      { gait_speed_km_h: 6 },
+    );
     expect(error.status).toBe(422);
-    expect(error.fields).toEqual([{ field: "gait_speed_km_h", message: "must be at most 4.5 km/h" }]);
-    expect(error.message).toBe("gait_speed_km_h: must be at most 4.5 km/h");
+    expect(error.fields).toEqual([
+      { field: "gait_speed_km_h", message: "must be at most 4.5 km/h", kind: "prescription", bound: { min: 1, max: 4.5 }, value: 6 },
+    ]);
+    expect(error.message).toBe("Gait speed: 6 km/h is outside this patient's prescription (1 to 4.5 km/h).");
   });
 
   it("keeps the server's text for other errors and never loses the status", () => {

@@ -2,8 +2,10 @@
  * The dashboard's only door to the server: same-origin fetch with the HttpOnly login cookie.
  *
  * Errors come back as `ApiError` carrying the server's message and, for 422, the offending fields and bounds,
- * so a form can show "gait_speed_km_h: must be at most 4.5" next to the right input.
+ * its message in the therapist's words (`fields.ts`): "Gait speed: 9 km/h is outside this patient's
+ * prescription (1.5 to 4.5 km/h)."
  */
+import { fieldProblemText, type FieldProblem } from "./fields";
 import type { components } from "./schema";
 
 export type Schemas = components["schemas"];
@@ -22,10 +24,7 @@ export type Alarm = Schemas["AlarmPublic"];
 
 export const API = "/api/v1";
 
-export interface FieldError {
-  field: string;
-  message: string;
-}
+export type FieldError = FieldProblem;
 
 export class ApiError extends Error {
   constructor(
@@ -45,20 +44,30 @@ export function setUnauthorizedHandler(handler: () => void): void {
   onUnauthorized = handler;
 }
 
-/** The server's error body (`ErrorPublic`: `detail` text; `ValidationErrorPublic`: `detail` list) as an `ApiError`. */
-export function errorFromBody(status: number, body: unknown): ApiError {
-  const detail = typeof body === "object" && body !== null ? (body as Record<string, unknown>)["detail"] : undefined;
+const isRecord = (x: unknown): x is Record<string, unknown> => typeof x === "object" && x !== null && !Array.isArray(x);
+
+/**
+ * The server's error body (`ErrorPublic`: `detail` text; `ValidationErrorPublic`: `detail` list of
+ * `{loc, msg, type, bound}`) as an `ApiError`; `sent` is the request's body, for the refused values.
+ */
+export function errorFromBody(status: number, body: unknown, sent?: unknown): ApiError {
+  const detail = isRecord(body) ? body["detail"] : undefined;
   if (Array.isArray(detail)) {
     const fields: FieldError[] = [];
     for (const item of detail) {
-      if (typeof item !== "object" || item === null) continue;
-      const entry = item as Record<string, unknown>;
-      const location = Array.isArray(entry["loc"]) ? (entry["loc"] as unknown[]) : [];
+      if (!isRecord(item)) continue;
+      const location = Array.isArray(item["loc"]) ? (item["loc"] as unknown[]) : [];
       const field = location.filter((part) => part !== "body" && part !== "query" && part !== "path").join(".");
-      fields.push({ field, message: String(entry["msg"] ?? "invalid") });
+      // the server prefixes a validation message with the field's name: the label replaces it
+      const raw = String(item["msg"] ?? "");
+      const message = field && raw.startsWith(`${field}: `) ? raw.slice(field.length + 2) : raw;
+      const kind = typeof item["type"] === "string" ? item["type"] : undefined;
+      const bound = isRecord(item["bound"]) ? item["bound"] : null;
+      const value = isRecord(sent) && field ? sent[field] : undefined;
+      fields.push({ field, message, kind, bound, value });
     }
-    const message = fields.map((f) => (f.field ? `${f.field}: ${f.message}` : f.message)).join("; ");
-    return new ApiError(status, message || `request refused (HTTP ${status})`, fields);
+    const message = fields.map((f) => (f.field ? fieldProblemText(f) : f.message)).join(" ");
+    return new ApiError(status, message || `The server refused this (HTTP ${status}).`, fields);
   }
   const message = typeof detail === "string" && detail ? detail : `request failed (HTTP ${status})`;
   return new ApiError(status, message);
@@ -87,7 +96,7 @@ export async function api<T>(method: string, path: string, body?: unknown): Prom
   }
   if (!response.ok) {
     if (response.status === 401 && path !== "/auth/login") onUnauthorized();
-    throw errorFromBody(response.status, parsed);
+    throw errorFromBody(response.status, parsed, body);
   }
   return parsed as T;
 }

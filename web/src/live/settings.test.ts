@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { confirmSummary, formatSetting, parseSettings, prescriptionBounds, refusalText, settingsDiff } from "./settings";
+import { confirmSummary, formatSetting, parseSettings, prescriptionBounds, settingsDiff } from "./settings";
 
 const prescription = {
   assistance_left_min: 0.2,
@@ -54,13 +54,3 @@ describe("the confirm step", () => {
   });
 });
 
-describe("refusalText", () => {
-  it("puts the field's label before the server's reason", () => {
-    const fields = [{ field: "gait_speed_km_h", message: "gait_speed_km_h must be within patient P-1's prescription [2, 4.5] km/h, got 9" }];
-    expect(refusalText(fields, "x")).toBe(
-      "Gait speed refused: gait_speed_km_h must be within patient P-1's prescription [2, 4.5] km/h, got 9",
-    );
-    expect(refusalText([], "session 3 is STOPPED")).toBe("session 3 is STOPPED");
-    expect(refusalText([{ field: "", message: "bad" }], "x")).toBe("bad");
-  });
-});

@@ -5,6 +5,7 @@
  * in km/h). A change is summarised old → new for a confirm step before it is sent; the server checks again
  * (device hard bounds, prescription, step size) and its refusal is shown as it names the field and bound.
  */
+import { FIELDS } from "../api/fields";
 
 export const SETTING_FIELDS = ["assistance_left_pct", "assistance_right_pct", "gait_speed_km_h"] as const;
 export type SettingField = (typeof SETTING_FIELDS)[number];
@@ -16,17 +17,9 @@ export interface Bound {
 }
 export type Bounds = Record<SettingField, Bound>;
 
-export const FIELD_LABEL: Record<SettingField, string> = {
-  assistance_left_pct: "Left assistance",
-  assistance_right_pct: "Right assistance",
-  gait_speed_km_h: "Gait speed",
-};
-
-export const FIELD_UNIT: Record<SettingField, string> = {
-  assistance_left_pct: "%",
-  assistance_right_pct: "%",
-  gait_speed_km_h: "km/h",
-};
+/** Labels and units from the dashboard's one field table (`api/fields.ts`). */
+export const FIELD_LABEL = Object.fromEntries(SETTING_FIELDS.map((f) => [f, FIELDS[f]!.label])) as Record<SettingField, string>;
+export const FIELD_UNIT = Object.fromEntries(SETTING_FIELDS.map((f) => [f, FIELDS[f]!.unit])) as Record<SettingField, string>;
 
 /** Input step per field. */
 export const FIELD_STEP: Record<SettingField, number> = {
@@ -118,17 +111,6 @@ export function settingsDiff(old: Settings, next: Settings): SettingChangeLine[]
 /** The confirm step's summary text, one line per change (empty: nothing changes). */
 export function confirmSummary(lines: readonly SettingChangeLine[]): string[] {
   return lines.map((line) => `${line.label}: ${line.from} → ${line.to}`);
-}
-
-/** The server's refusal (422 fields) in the therapist's words: the field's label, then the server's reason. */
-export function refusalText(fields: readonly { field: string; message: string }[], fallback: string): string {
-  if (fields.length === 0) return fallback;
-  return fields
-    .map((f) => {
-      const label = (FIELD_LABEL as Record<string, string>)[f.field];
-      return label ? `${label} refused: ${f.message}` : f.field ? `${f.field}: ${f.message}` : f.message;
-    })
-    .join("; ");
 }
 
 /** Settings out of a `SettingValues` (requested or applied) object. */

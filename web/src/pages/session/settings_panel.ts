@@ -13,7 +13,6 @@ import {
   formatSetting,
   parseSettings,
   prescriptionBounds,
-  refusalText,
   settingsDiff,
   settingsOf,
   type Bounds,
@@ -242,7 +241,7 @@ export class SettingsPanel {
     } catch (error) {
       const fields = error instanceof ApiError ? error.fields : [];
       for (const f of fields) this.rows.get(f.field as SettingField)?.number.setAttribute("aria-invalid", "true");
-      this.showError(refusalText(fields, (error as Error).message));
+      this.showError((error as Error).message);
       this.hideConfirm();
     } finally {
       this.sending = false;
