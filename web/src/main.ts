@@ -65,7 +65,7 @@ async function render(): Promise<void> {
   if (!user) return navigate("/login");
   const content = h("div", { class: `page page-${match.name}` });
   root.replaceChildren(frame(user, TAB[match.name] ?? match.name, content));
-  cleanup = PAGES[match.name]!(content, match.params);
+  cleanup = PAGES[match.name]!(content, match.params, user);
 }
 
 setUnauthorizedHandler(() => {

@@ -3,10 +3,15 @@
  * every deep link survives a reload. `matchRoute` is pure so the table is unit-tested.
  */
 
+import type { User } from "./api/client";
+
 export type Params = Record<string, string>;
 
-/** A screen: draws itself into `root` and returns what undoes it (close sockets, stop timers). */
-export type Page = (root: HTMLElement, params: Params) => (() => void) | void;
+/**
+ * A screen: draws itself into `root` for the signed-in `user` (what their role may do) and returns what
+ * undoes it (close sockets, stop timers).
+ */
+export type Page = (root: HTMLElement, params: Params, user: User) => (() => void) | void;
 
 export interface Route {
   name: string;

@@ -2,28 +2,44 @@
  * Patients: the list, a new patient, the prescription (bounds on assistance per leg and on gait speed, inside
  * the device-wide hard bounds the server enforces), and starting a session for a patient on a device.
  */
-import { ApiError, get, patch, post, type Device, type Patient, type PatientCreate, type Session } from "../api/client";
+import { ApiError, get, patch, post, type Device, type Patient, type PatientCreate, type Session, type User } from "../api/client";
+import { fieldLabel, FIELDS } from "../api/fields";
 import { h, replaceChildren } from "../dom";
-import { localTime, percent } from "../ui/format";
-import { notice } from "../ui/layout";
+import { canControl, watchingOnly } from "../roles";
 import { navigate } from "../router";
+import { localTime, percent } from "../ui/format";
+import { Flash, notice } from "../ui/layout";
 
-type Field = { name: keyof PatientCreate; label: string; unit: string; step: string; percent?: boolean };
+/** A form field: its API name, input step (in the unit on screen) and an optional hint after the label. */
+type Field = { name: keyof PatientCreate; step: number; percent?: boolean; hint?: string };
 
 const BODY_FIELDS: Field[] = [
-  { name: "body_mass_kg", label: "Body mass", unit: "kg", step: "0.1" },
-  { name: "height_m", label: "Height", unit: "m", step: "0.01" },
-  { name: "stride_length_m", label: "Stride length (blank: from height)", unit: "m", step: "0.01" },
+  { name: "body_mass_kg", step: 0.1 },
+  { name: "height_m", step: 0.01 },
+  { name: "stride_length_m", step: 0.01, hint: "blank: from height" },
 ];
 
 const PRESCRIPTION_FIELDS: Field[] = [
-  { name: "assistance_left_min", label: "Left assistance min", unit: "%", step: "1", percent: true },
-  { name: "assistance_left_max", label: "Left assistance max", unit: "%", step: "1", percent: true },
-  { name: "assistance_right_min", label: "Right assistance min", unit: "%", step: "1", percent: true },
-  { name: "assistance_right_max", label: "Right assistance max", unit: "%", step: "1", percent: true },
-  { name: "gait_speed_min_km_h", label: "Gait speed min", unit: "km/h", step: "0.1" },
-  { name: "gait_speed_max_km_h", label: "Gait speed max", unit: "km/h", step: "0.1" },
+  { name: "assistance_left_min", step: 1, percent: true },
+  { name: "assistance_left_max", step: 1, percent: true },
+  { name: "assistance_right_min", step: 1, percent: true },
+  { name: "assistance_right_max", step: 1, percent: true },
+  { name: "gait_speed_min_km_h", step: 0.01 },
+  { name: "gait_speed_max_km_h", step: 0.01 },
 ];
+
+/**
+ * A stored value as its input shows it, and the input's step: on the step's grid (float noise aside) it is
+ * shown to the step's decimals; a value off the grid (stored before it was rounded) is shown as stored, with
+ * `step="any"`, so the browser never refuses to save a value the server holds.
+ */
+export function inputValue(value: number | null | undefined, step: number): { text: string; step: string } {
+  if (value === null || value === undefined || !Number.isFinite(value)) return { text: "", step: String(step) };
+  const decimals = Math.max(0, -Math.floor(Math.log10(step) + 1e-9));
+  const steps = value / step;
+  if (Math.abs(steps - Math.round(steps)) < 1e-6) return { text: String(Number((Math.round(steps) * step).toFixed(decimals))), step: String(step) };
+  return { text: String(value), step: "any" };
+}
 
 /** The form's values as the API's body: percents to fractions, blanks left out. */
 export function patientBody(values: Record<string, string>): Record<string, unknown> {
@@ -38,35 +54,58 @@ export function patientBody(values: Record<string, string>): Record<string, unkn
   return body;
 }
 
-function patientForm(patient: Patient | null, onSaved: (p: Patient) => void): HTMLFormElement {
+/** `onSaved` gets the saved patient and the confirmation to show (the form itself is redrawn). */
+function patientForm(patient: Patient | null, user: User, onSaved: (p: Patient, said: string) => void): HTMLFormElement {
+  const editable = canControl(user);
   const inputs = new Map<string, HTMLInputElement | HTMLSelectElement>();
   const input = (field: Field) => {
-    const current = patient ? (patient[field.name as keyof Patient] as number | null) : null;
-    const shown = current === null || current === undefined ? "" : field.percent ? String(Math.round(current * 100)) : String(current);
-    const element = h("input", { name: field.name, type: "number", step: field.step, inputmode: "decimal", value: shown });
+    const stored = patient ? (patient[field.name as keyof Patient] as number | null) : null;
+    const current = stored === null || stored === undefined ? null : field.percent ? stored * 100 : stored;
+    const shown = inputValue(current, field.step);
+    const element = h("input", { name: field.name, type: "number", step: shown.step, inputmode: "decimal", value: shown.text, disabled: !editable });
     inputs.set(field.name, element);
-    return h("label", {}, `${field.label} (${field.unit})`, element);
+    const spec = FIELDS[field.name]!;
+    return h("label", {}, `${spec.label} (${spec.unit})`, field.hint ? h("span", { class: "hint" }, field.hint) : null, element);
   };
   const side = h(
     "select",
-    { name: "paretic_side" },
+    { name: "paretic_side", disabled: !editable },
     ["left", "right", "none"].map((value) => h("option", { value, selected: patient?.paretic_side === value }, value)),
   );
   inputs.set("paretic_side", side);
   const message = h("div", { class: "message" });
-  const save = h("button", { type: "submit", class: "primary" }, patient ? "Save prescription" : "Create patient");
+  const save = editable
+    ? h("button", { type: "submit", class: "primary" }, patient ? "Save prescription" : "Create patient")
+    : h("p", { class: "muted", "data-testid": "read-only" }, watchingOnly(user, "change patients or prescriptions"));
   const form = h(
     "form",
     { class: "card patient-form", "data-testid": patient ? "edit-patient" : "new-patient" },
     h("h2", {}, patient ? `Patient ${patient.code}` : "New patient"),
-    h("div", { class: "grid" }, BODY_FIELDS.map(input), h("label", {}, "Paretic side", side)),
+    h("div", { class: "grid" }, BODY_FIELDS.map(input), h("label", {}, `${fieldLabel("paretic_side")}`, side)),
     h("h3", {}, "Prescription"),
     h("div", { class: "grid" }, PRESCRIPTION_FIELDS.map(input)),
     save,
     message,
   );
+  // The browser refuses a submit with an entry it cannot take (its bubble names it): whatever the server
+  // said before no longer applies, and the refused fields are named below the form too.
+  let blocked: string[] = [];
+  form.addEventListener(
+    "invalid",
+    (event) => {
+      const element = event.target as HTMLInputElement;
+      element.setAttribute("aria-invalid", "true");
+      if (blocked.length === 0) queueMicrotask(() => {
+        message.replaceChildren(notice(blocked.join(" "), "error"));
+        blocked = [];
+      });
+      blocked.push(`${fieldLabel(element.name)}: ${element.validationMessage}`);
+    },
+    true,
+  );
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
+    if (!editable || !(save instanceof HTMLButtonElement)) return;
     const values: Record<string, string> = {};
     for (const [name, element] of inputs) values[name] = element.value;
     message.replaceChildren();
@@ -75,8 +114,7 @@ function patientForm(patient: Patient | null, onSaved: (p: Patient) => void): HT
     try {
       const body = patientBody(values);
       const saved = patient ? await patch<Patient>(`/patients/${patient.id}`, body) : await post<Patient>("/patients", body);
-      message.append(notice(patient ? "Prescription saved." : `Patient ${saved.code} created.`));
-      onSaved(saved);
+      onSaved(saved, patient ? `Prescription of ${saved.code} saved.` : `Patient ${saved.code} created.`);
     } catch (error) {
       if (error instanceof ApiError) {
         for (const field of error.fields) inputs.get(field.field)?.setAttribute("aria-invalid", "true");
@@ -89,14 +127,20 @@ function patientForm(patient: Patient | null, onSaved: (p: Patient) => void): HT
   return form;
 }
 
-function startSessionForm(patient: Patient, devices: Device[]): HTMLElement {
+function startSessionForm(patient: Patient, devices: Device[], user: User): HTMLElement {
+  const editable = canControl(user);
   const device = h(
     "select",
     { name: "device_id", "aria-label": "Device" },
     devices.filter((d) => !d.revoked_at).map((d) => h("option", { value: String(d.id) }, `${d.serial} · ${d.name}`)),
   );
   const message = h("div", { class: "message" });
-  const start = h("button", { type: "button", class: "primary", "data-testid": "new-session" }, "New session");
+  const why = editable ? null : h("p", { class: "muted", id: "new-session-why" }, watchingOnly(user, "start sessions"));
+  const start = h(
+    "button",
+    { type: "button", class: "primary", "data-testid": "new-session", disabled: !editable, "aria-describedby": why ? "new-session-why" : undefined },
+    "New session",
+  );
   start.addEventListener("click", async () => {
     start.disabled = true;
     message.replaceChildren();
@@ -108,7 +152,7 @@ function startSessionForm(patient: Patient, devices: Device[]): HTMLElement {
       start.disabled = false;
     }
   });
-  return h("div", { class: "card row" }, h("label", {}, "Device", device), start, message);
+  return h("div", { class: "card row" }, h("label", {}, "Device", device), start, why, message);
 }
 
 function sessionsList(patient: Patient): HTMLElement {
@@ -137,20 +181,25 @@ function sessionsList(patient: Patient): HTMLElement {
   );
 }
 
-export function patientsPage(root: HTMLElement): void {
+export function patientsPage(root: HTMLElement, _params: unknown, user: User): () => void {
+  const editable = canControl(user);
   const listBody = h("tbody");
   const detail = h("div", { class: "detail" });
   const status = h("div");
+  // Confirmations outlive the redraw that follows a save; the next action clears them.
+  const flash = new Flash();
   let devices: Device[] = [];
+  const saved = (patient: Patient, said: string) => {
+    flash.show(said);
+    void reload(patient.id);
+  };
 
   const show = (patient: Patient) => {
     replaceChildren(
       detail,
-      patientForm(patient, (saved) => {
-        void reload(saved.id);
-      }),
+      patientForm(patient, user, saved),
       h("h2", {}, "Sessions"),
-      startSessionForm(patient, devices),
+      startSessionForm(patient, devices, user),
       sessionsList(patient),
     );
   };
@@ -168,7 +217,7 @@ export function patientsPage(root: HTMLElement): void {
           h(
             "tr",
             { class: patient.id === selectId ? "selected" : undefined, dataset: { code: patient.code } },
-            h("td", {}, h("button", { type: "button", class: "link", onclick: () => show(patient) }, patient.code)),
+            h("td", {}, h("button", { type: "button", class: "link", onclick: () => (flash.clear(), show(patient)) }, patient.code)),
             h("td", {}, patient.paretic_side),
             h("td", { class: "num" }, `${patient.body_mass_kg} kg`),
             h("td", { class: "num" }, `${percent(patient.assistance_left_min)}–${percent(patient.assistance_left_max)}`),
@@ -185,17 +234,23 @@ export function patientsPage(root: HTMLElement): void {
     }
   };
 
-  const create = h("button", {
-    type: "button",
-    class: "primary",
-    onclick: () => replaceChildren(detail, patientForm(null, (saved) => void reload(saved.id))),
-  }, "New patient");
+  const create = editable
+    ? h("button", {
+        type: "button",
+        class: "primary",
+        onclick: () => {
+          flash.clear();
+          replaceChildren(detail, patientForm(null, user, saved));
+        },
+      }, "New patient")
+    : h("p", { class: "muted", "data-testid": "read-only" }, watchingOnly(user, "add or change patients or start sessions"));
   root.replaceChildren(
     h(
       "section",
       { class: "patients" },
-      h("div", { class: "row" }, h("h1", {}, "Patients"), create),
+      h("div", { class: "row patients-head" }, h("h1", {}, "Patients"), create),
       status,
+      flash.element,
       h(
         "div",
         { class: "split" },
@@ -210,4 +265,5 @@ export function patientsPage(root: HTMLElement): void {
     ),
   );
   void reload();
+  return () => flash.clear();
 }

@@ -31,3 +31,23 @@ export function frame(user: User, active: string, content: HTMLElement): HTMLEle
 export function notice(text: string, kind: "error" | "info" = "info"): HTMLElement {
   return h("p", { class: `notice ${kind}`, role: kind === "error" ? "alert" : "status" }, text);
 }
+
+/** A confirmation shown this long (ms), or until the next action clears it. */
+export const FLASH_MS = 6000;
+
+/** A confirmation line ("Prescription saved.") that survives the redraw after the action it confirms. */
+export class Flash {
+  readonly element = h("p", { class: "notice info flash", role: "status", "data-testid": "flash" });
+  private timer: number | undefined;
+
+  show(text: string, ms: number = FLASH_MS): void {
+    window.clearTimeout(this.timer);
+    this.element.textContent = text;
+    this.timer = window.setTimeout(() => this.clear(), ms);
+  }
+
+  clear(): void {
+    window.clearTimeout(this.timer);
+    this.element.textContent = "";
+  }
+}
