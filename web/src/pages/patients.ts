@@ -65,7 +65,7 @@ function patientForm(patient: Patient | null, user: User, onSaved: (p: Patient, 
     const element = h("input", { name: field.name, type: "number", step: shown.step, inputmode: "decimal", value: shown.text, disabled: !editable });
     inputs.set(field.name, element);
     const spec = FIELDS[field.name]!;
-    return h("label", {}, `${spec.label} (${spec.unit})`, field.hint ? h("span", { class: "hint" }, field.hint) : null, element);
+    return h("label", {}, h("span", {}, `${spec.label} (${spec.unit})`, field.hint ? h("span", { class: "hint" }, ` · ${field.hint}`) : null), element);
   };
   const side = h(
     "select",
