@@ -73,8 +73,10 @@ export function errorFromBody(status: number, body: unknown, sent?: unknown): Ap
   return new ApiError(status, message);
 }
 
-export async function api<T>(method: string, path: string, body?: unknown): Promise<T> {
+/** `signal` aborts the request (it then fails as unreachable, status 0). */
+export async function api<T>(method: string, path: string, body?: unknown, signal?: AbortSignal): Promise<T> {
   const init: RequestInit = { method, credentials: "same-origin", headers: { Accept: "application/json" } };
+  if (signal) init.signal = signal;
   if (body !== undefined) {
     init.body = JSON.stringify(body);
     (init.headers as Record<string, string>)["Content-Type"] = "application/json";
@@ -102,7 +104,7 @@ export async function api<T>(method: string, path: string, body?: unknown): Prom
 }
 
 export const get = <T>(path: string): Promise<T> => api<T>("GET", path);
-export const post = <T>(path: string, body?: unknown): Promise<T> => api<T>("POST", path, body ?? {});
+export const post = <T>(path: string, body?: unknown, signal?: AbortSignal): Promise<T> => api<T>("POST", path, body ?? {}, signal);
 export const put = <T>(path: string, body: unknown): Promise<T> => api<T>("PUT", path, body);
 export const patch = <T>(path: string, body: unknown): Promise<T> => api<T>("PATCH", path, body);
 

@@ -5,6 +5,7 @@
 import { ApiError, post, type Session, type User } from "../../api/client";
 import { h } from "../../dom";
 import type { LinkView } from "../../live/link_chain";
+import { canControl } from "../../roles";
 
 const ACTIONS = [
   { action: "start", label: "Start", testId: "action-start", primary: true },
@@ -18,9 +19,7 @@ export function isActive(session: Session): boolean {
   return ACTIVE.has(session.state);
 }
 
-export function canControl(user: User | null): boolean {
-  return user !== null && (user.role === "therapist" || user.role === "admin");
-}
+export { canControl };
 
 export class SessionHeader {
   readonly element: HTMLElement;
@@ -41,7 +40,7 @@ export class SessionHeader {
     this.state = h("span", { class: "pill state-pill", "data-testid": "session-state" }, "…");
     this.control = h("span", { class: "session-control muted", "data-testid": "session-controller" });
     this.actions = h("div", { class: "session-actions" });
-    this.message = h("p", { class: "notice session-message", "data-testid": "action-message", role: "status" });
+    this.message = h("p", { class: "notice session-message", "data-testid": "action-message", role: "status", tabindex: "-1" });
     const link = (testId: string) => h("span", { class: "link-seg", "data-testid": testId, "data-state": "unknown" }, "");
     this.links = { ws: link("link-ws"), server: link("link-server"), device: link("link-device") };
     const node = (name: string) => h("span", { class: "link-node" }, name);
@@ -94,6 +93,8 @@ export class SessionHeader {
   }
 
   private sayTimer: number | undefined;
+  /** The action buttons on offer now, as `testid:disabled` (the actions are redrawn only when it changes). */
+  private actionsKey = "";
   /** The session state shown now (null until the session is loaded). */
   private shownState: string | null = null;
   /** The state the message under the header describes: it is cleared once the session leaves that state. */
@@ -139,7 +140,7 @@ export class SessionHeader {
         : mine
           ? "You are in control"
           : `In control: user #${session.controller_id}`;
-    const buttons: HTMLElement[] = [];
+    const buttons: HTMLButtonElement[] = [];
     if (canControl(user)) {
       for (const spec of ACTIONS) {
         if (!session.allowed_actions.includes(spec.action)) continue;
@@ -164,7 +165,14 @@ export class SessionHeader {
         buttons.push(take);
       }
     }
+    // Redrawn only when the offer changes (a refresh every few seconds must not take the keyboard's focus
+    // away); a focused button that is offered again keeps the focus.
+    const key = buttons.map((b) => `${b.dataset["testid"]}:${b.disabled}`).join(",");
+    if (key === this.actionsKey) return;
+    this.actionsKey = key;
+    const focused = document.activeElement instanceof HTMLElement && this.actions.contains(document.activeElement) ? document.activeElement.dataset["testid"] : undefined;
     this.actions.replaceChildren(...buttons);
+    if (focused) buttons.find((b) => b.dataset["testid"] === focused && !b.disabled)?.focus();
   }
 
   private async act(action: string, label: string, button: HTMLButtonElement): Promise<void> {
@@ -177,42 +185,142 @@ export class SessionHeader {
       this.say(`${label} refused: ${(error as Error).message}`, "error", this.shownState);
       button.disabled = false;
     }
+    this.focusAfterAction(button);
+  }
+
+  /** The pressed button is redrawn away: focus the next action (Start → Pause), or the message saying why. */
+  private focusAfterAction(pressed: HTMLButtonElement): void {
+    if (pressed.isConnected && !pressed.disabled) return pressed.focus();
+    const next = this.actions.querySelector<HTMLButtonElement>("button:not(:disabled)");
+    if (next) next.focus();
+    else this.message.focus();
   }
 }
 
 /** A successful STOP's note stays this long (ms); a failure stays until the next press. */
 const STOP_NOTE_MS = 20_000;
+/** No answer to STOP for this long (ms): the screen says the server is not answering. */
+export const STOP_SLOW_MS = 1000;
+/** One STOP request is given up after this long (ms), and sent again. */
+export const STOP_ATTEMPT_MS = 2000;
+/** Pause (ms) before sending STOP again after a request failed outright (server unreachable). */
+export const STOP_RETRY_MS = 1000;
+/** The keyboard shortcut that presses STOP from anywhere on the session screen (`KeyboardEvent.code`). */
+export const STOP_SHORTCUT = { label: "Alt+S", code: "KeyS" } as const;
 
-/** STOP: always on screen (fixed), any role, no confirm; says what happened. */
-export function stopControl(sessionId: number, onStopped: (session: Session) => void): HTMLElement {
+/** HTTP answers that mean the server itself did not answer (a proxy in between did). */
+const NO_ANSWER = new Set([0, 502, 503, 504]);
+
+export interface StopControl {
+  readonly element: HTMLElement;
+  /** Presses STOP (the button, or the keyboard shortcut). */
+  press(): void;
+  destroy(): void;
+}
+
+/**
+ * STOP: always on screen, any role, no confirm; says what happened. Until the server answers it keeps
+ * sending (STOP is idempotent), and after `STOP_SLOW_MS` it says plainly that the server is not answering
+ * and to use the device's own stop button.
+ */
+export function stopControl(sessionId: number, onStopped: (session: Session) => void): StopControl {
   const result = h("p", { class: "stop-result", "data-testid": "stop-result", role: "status", "aria-live": "assertive" });
-  const button = h("button", { type: "button", class: "stop-button", "data-testid": "stop", "aria-label": "STOP the session" }, "STOP");
-  let inFlight = 0;
+  const button = h(
+    "button",
+    {
+      type: "button",
+      class: "stop-button",
+      "data-testid": "stop",
+      "aria-keyshortcuts": STOP_SHORTCUT.label,
+    },
+    h("span", { class: "stop-word" }, "STOP"),
+    h("kbd", { class: "stop-key" }, STOP_SHORTCUT.label),
+  );
   let fade: number | undefined;
-  // Every press sends (STOP is idempotent): a request stuck on a bad network never blocks the next press.
-  button.addEventListener("click", async () => {
-    inFlight++;
-    button.classList.add("busy");
-    window.clearTimeout(fade);
-    result.className = "stop-result";
-    result.textContent = "Stopping…";
+  let slow: number | undefined;
+  let sending = false;
+  let closed = false;
+  let attempts = 0;
+  let current: AbortController | null = null;
+  let wake: (() => void) | null = null;
+  let slowShown = false;
+
+  const say = (text: string, kind: "" | "ok" | "bad" | "slow") => {
+    result.textContent = text;
+    result.className = `stop-result ${kind}`.trim();
+  };
+  const notAnswering = () => {
+    slowShown = true;
+    say(`The server is not answering. Use the device's own stop button now. Still sending STOP (attempt ${attempts})…`, "bad");
+  };
+
+  /** One request: "answered" (stopped, or refused), or "retry" (no answer). */
+  async function attempt(): Promise<"answered" | "retry"> {
+    attempts++;
+    current = new AbortController();
+    const timer = window.setTimeout(() => current?.abort(), STOP_ATTEMPT_MS);
     try {
-      const session = await post<Session>(`/sessions/${sessionId}/stop`);
-      result.textContent = `Stopped ${new Date().toLocaleTimeString()} — session ${session.state}`;
-      result.classList.add("ok");
-      // the state pill keeps saying STOPPED; the note stops covering the screen after a while
-      window.clearTimeout(fade);
+      const session = await post<Session>(`/sessions/${sessionId}/stop`, {}, current.signal);
+      say(`Stopped ${new Date().toLocaleTimeString()} — session ${session.state}`, "ok");
       fade = window.setTimeout(() => {
-        if (result.classList.contains("ok")) result.textContent = "";
+        if (result.classList.contains("ok")) say("", "");
       }, STOP_NOTE_MS);
       onStopped(session);
+      return "answered";
     } catch (error) {
-      const text = error instanceof ApiError && error.status === 0 ? "the server cannot be reached" : (error as Error).message;
-      result.textContent = `STOP FAILED: ${text}. Press again, or use the device's own stop.`;
-      result.classList.add("bad");
+      if (error instanceof ApiError && NO_ANSWER.has(error.status)) return "retry";
+      say(`STOP REFUSED: ${(error as Error).message}. Use the device's own stop button.`, "bad");
+      return "answered";
     } finally {
-      if (--inFlight === 0) button.classList.remove("busy");
+      window.clearTimeout(timer);
+      current = null;
     }
-  });
-  return h("div", { class: "stop-dock" }, result, button);
+  }
+
+  async function send(): Promise<void> {
+    sending = true;
+    button.classList.add("busy");
+    attempts = 0;
+    slowShown = false;
+    slow = window.setTimeout(notAnswering, STOP_SLOW_MS);
+    try {
+      while (!closed && (await attempt()) === "retry") {
+        if (slowShown) notAnswering();
+        await new Promise<void>((resolve) => {
+          wake = resolve;
+          window.setTimeout(resolve, STOP_RETRY_MS);
+        });
+        wake = null;
+      }
+    } finally {
+      window.clearTimeout(slow);
+      sending = false;
+      button.classList.remove("busy");
+    }
+  }
+
+  function press(): void {
+    window.clearTimeout(fade);
+    if (sending) {
+      // Pressed again while a request hangs: send a fresh one now.
+      current?.abort();
+      wake?.();
+      return;
+    }
+    say("Stopping…", "");
+    void send();
+  }
+
+  button.addEventListener("click", press);
+  return {
+    element: h("div", { class: "stop-dock" }, result, button),
+    press,
+    destroy() {
+      closed = true;
+      window.clearTimeout(fade);
+      window.clearTimeout(slow);
+      current?.abort();
+      wake?.();
+    },
+  };
 }

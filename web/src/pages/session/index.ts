@@ -13,12 +13,13 @@ import { frameRow, RING_COLUMNS } from "../../live/channels";
 import { browserLink, deviceLink, serverLink, staleness, type NodeState, type WsState } from "../../live/link_chain";
 import type { LiveMessage, TelemetryMessage } from "../../live/messages";
 import { SampleRing } from "../../live/ring";
+import { gaitReadout } from "../../live/readout";
 import { LiveTimeline } from "../../live/timeline";
 import type { Params } from "../../router";
 import { notice } from "../../ui/layout";
 import { AlarmsBanner } from "./alarms_banner";
 import { LiveCharts } from "./charts";
-import { canControl, SessionHeader, stopControl } from "./header";
+import { canControl, SessionHeader, STOP_SHORTCUT, stopControl } from "./header";
 import { LiveSocket } from "./live_socket";
 import { SettingsPanel } from "./settings_panel";
 import { viewer3dPanel } from "./viewer3d";
@@ -104,23 +105,30 @@ export function sessionPage(root: HTMLElement, params: Params): () => void {
       walking,
     ),
   );
-  const loadMessage = h("div");
-  root.replaceChildren(
-    h(
-      "div",
-      { class: "session-screen" },
-      header.element,
-      loadMessage,
-      alarms.element,
-      h(
-        "div",
-        { class: "session-grid" },
-        charts.element,
-        h("aside", { class: "session-side" }, stats, settings.element, viewer3dPanel(sessionId)),
-      ),
-      stop,
-    ),
+  const loadMessage = h("div", { class: "session-load" });
+  // STOP has its own place in the layout (below the side column), so nothing can ever sit under it; it
+  // comes first in the document so it is the first stop of the keyboard's tab order on this screen.
+  const screen = h(
+    "div",
+    { class: "session-screen", "data-stale": "true" },
+    stop.element,
+    header.element,
+    loadMessage,
+    h("div", { class: "session-alarms" }, alarms.element),
+    charts.element,
+    h("aside", { class: "session-side" }, stats, settings.element, viewer3dPanel(sessionId)),
   );
+  root.replaceChildren(screen);
+
+  // The STOP shortcut works from anywhere on the screen, inputs included (a modifier key, so typing never
+  // presses it).
+  const onKey = (event: KeyboardEvent) => {
+    if (event.altKey && !event.ctrlKey && !event.metaKey && event.code === STOP_SHORTCUT.code) {
+      event.preventDefault();
+      stop.press();
+    }
+  };
+  document.addEventListener("keydown", onKey);
 
   function showSession(s: Session): void {
     session = s;
@@ -237,21 +245,25 @@ export function sessionPage(root: HTMLElement, params: Params): () => void {
     const server = serverLink(ws, serverLinkState);
     const device = deviceLink(server, nodes, statusAtMs === null ? null : now - statusAtMs);
     header.setLinks(ws, server, device);
+    // One decision on staleness for the whole screen: the charts, the gait figures, the state pill and
+    // the applied settings are marked together (`data-stale` on the screen).
     const stale = staleness({ nowMs: now, ws: wsState, lastMessageMs, lastTelemetryMs, link: serverLinkState });
     charts.setStale(stale.stale, stale.reason);
-    if (latest) {
-      const values = latest.values;
-      const count = strides.update(values["stride_count"]);
-      strideCount.textContent = count === null ? "—" : String(count);
-      const spm = cadence.stepsPerMin(latest.t ?? NaN);
-      cadenceText.textContent = spm === null ? "—" : spm.toFixed(0);
-      const phase = values["gait_phase"];
-      const known = typeof phase === "number" && Number.isFinite(phase);
-      phaseText.textContent = known ? `${Math.round(phase * 100)} %` : "—";
-      phaseBar.style.width = known ? `${Math.min(100, Math.max(0, phase * 100)).toFixed(1)}%` : "0%";
-      const walks = values["walking"];
-      walking.textContent = walks === null || walks === undefined ? "" : walks >= 0.5 ? "walking" : "standing";
-    }
+    const staleText = stale.stale ? "true" : "false";
+    if (screen.dataset["stale"] !== staleText) screen.dataset["stale"] = staleText;
+    const values = latest?.values ?? null;
+    const readout = gaitReadout({
+      values,
+      strides: strides.update(values?.["stride_count"]),
+      stepsPerMin: latest ? cadence.stepsPerMin(latest.t ?? NaN) : null,
+      sessionState: session?.state ?? null,
+      stale: stale.stale,
+    });
+    strideCount.textContent = readout.strides;
+    cadenceText.textContent = readout.cadence;
+    phaseText.textContent = readout.phase;
+    phaseBar.style.width = `${readout.phaseFillPct.toFixed(1)}%`;
+    walking.textContent = readout.walking;
   }
   const ticker = window.setInterval(tick, TICK_MS);
   const poller = window.setInterval(() => {
@@ -267,6 +279,8 @@ export function sessionPage(root: HTMLElement, params: Params): () => void {
     window.clearInterval(ticker);
     window.clearInterval(poller);
     socket.close();
+    document.removeEventListener("keydown", onKey);
+    stop.destroy();
     charts.destroy();
     header.destroy();
   };

@@ -73,7 +73,7 @@ export class SettingsPanel {
 
   constructor(private readonly context: SettingsContext) {
     this.error = h("p", { class: "notice error settings-error", "data-testid": "settings-error", role: "alert", hidden: true });
-    this.status = h("p", { class: "settings-status", "data-testid": "settings-status", role: "status" });
+    this.status = h("p", { class: "settings-status", "data-testid": "settings-status", role: "status", tabindex: "-1" });
     this.hint = h("p", { class: "muted settings-hint" });
     this.apply = h("button", { type: "button", class: "primary", "data-testid": "apply-settings" }, "Apply…");
     this.apply.addEventListener("click", () => this.openConfirm());
@@ -89,6 +89,12 @@ export class SettingsPanel {
       this.error,
       this.confirm,
     );
+    this.element.addEventListener("keydown", (event) => {
+      if (event.key !== "Escape" || this.confirm.hidden) return;
+      event.preventDefault();
+      this.hideConfirm();
+      this.apply.focus();
+    });
   }
 
   private fieldRow(field: SettingField): HTMLElement {
@@ -216,14 +222,17 @@ export class SettingsPanel {
     const send = h("button", { type: "button", class: "primary", "data-testid": "confirm-settings", disabled: lines.length === 0 }, "Confirm and send");
     const cancel = h("button", { type: "button", "data-testid": "cancel-settings" }, "Cancel");
     send.addEventListener("click", () => void this.send(values, send));
-    cancel.addEventListener("click", () => this.hideConfirm());
+    cancel.addEventListener("click", () => {
+      this.hideConfirm();
+      this.apply.focus();
+    });
     this.confirm.replaceChildren(
       h("h3", {}, lines.length ? "Send these changes to the device?" : "Nothing changes"),
       h("ul", { class: "confirm-lines", "data-testid": "confirm-summary" }, lines.map((line) => h("li", {}, line))),
       h("div", { class: "row" }, send, cancel),
     );
     this.confirm.hidden = false;
-    send.focus();
+    (lines.length ? send : cancel).focus();
   }
 
   private async send(values: Settings, button: HTMLButtonElement): Promise<void> {
@@ -247,5 +256,8 @@ export class SettingsPanel {
       this.sending = false;
       this.refreshEditable();
     }
+    // the pressed button went with the confirm box: focus Apply again, or the status saying what happens
+    if (this.apply.disabled) this.status.focus();
+    else this.apply.focus();
   }
 }
