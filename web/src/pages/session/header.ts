@@ -244,8 +244,10 @@ export function stopControl(sessionId: number, onStopped: (session: Session) => 
   let current: AbortController | null = null;
   let wake: (() => void) | null = null;
   let slowShown = false;
+  /** Pressed again while sending: the next request goes now, without the pause. */
+  let hurry = false;
 
-  const say = (text: string, kind: "" | "ok" | "bad" | "slow") => {
+  const say = (text: string, kind: "" | "ok" | "bad") => {
     result.textContent = text;
     result.className = `stop-result ${kind}`.trim();
   };
@@ -286,10 +288,13 @@ export function stopControl(sessionId: number, onStopped: (session: Session) => 
     try {
       while (!closed && (await attempt()) === "retry") {
         if (slowShown) notAnswering();
-        await new Promise<void>((resolve) => {
-          wake = resolve;
-          window.setTimeout(resolve, STOP_RETRY_MS);
-        });
+        if (!hurry) {
+          await new Promise<void>((resolve) => {
+            wake = resolve;
+            window.setTimeout(resolve, STOP_RETRY_MS);
+          });
+        }
+        hurry = false;
         wake = null;
       }
     } finally {
@@ -303,6 +308,7 @@ export function stopControl(sessionId: number, onStopped: (session: Session) => 
     window.clearTimeout(fade);
     if (sending) {
       // Pressed again while a request hangs: send a fresh one now.
+      hurry = true;
       current?.abort();
       wake?.();
       return;
