@@ -66,8 +66,7 @@ def test_a_new_patient_is_created_and_an_out_of_range_mass_names_the_field(
     assert [item["loc"][-1] for item in sent.value.json()["detail"]] == ["body_mass_kg"]
     expect(form.locator("input[name=body_mass_kg]")).to_have_attribute("aria-invalid", "true")
     expect(form.locator("input[name=height_m]")).not_to_have_attribute("aria-invalid", "true")
-    expect(form.get_by_role("alert")).to_contain_text("body_mass_kg")
-    expect(form.get_by_role("alert")).to_contain_text("250")
+    expect(form.get_by_role("alert")).to_have_text("Body mass: 300 kg is above the highest allowed, 250 kg.")
 
     form.locator("input[name=body_mass_kg]").fill("70")
     with page.expect_response(
