@@ -18,6 +18,9 @@ import type { SampleRing, ValueExtent } from "../../live/ring";
 import { TRAIL_S } from "../../live/torque_speed";
 import { TorqueSpeedPlot } from "./torque_speed_plot";
 
+/** Axis values at 14 px, as every value on the screen. */
+const AXIS_FONT = "14px system-ui, sans-serif";
+
 /** The angle charts' time window, s. */
 export const WINDOW_S = 10;
 
@@ -67,8 +70,8 @@ function angleChart(leg: Leg, host: HTMLElement, width: number, height: number):
         y: { auto: false, range: () => [range.low, range.high] },
       },
       axes: [
-        { size: 30, values: secondsAgo, stroke: "#5b6675", grid: { stroke: "#eaeef2" } },
-        { size: 44, label: "°", labelSize: 14, stroke: "#5b6675", grid: { stroke: "#eaeef2" } },
+        { size: 32, font: AXIS_FONT, values: secondsAgo, stroke: "#5b6675", grid: { stroke: "#eaeef2" } },
+        { size: 46, font: AXIS_FONT, labelFont: AXIS_FONT, label: "°", labelSize: 16, stroke: "#5b6675", grid: { stroke: "#eaeef2" } },
       ],
       series: [
         { label: "device time (s)" },

@@ -23,7 +23,7 @@ import {
 
 const LEG_COLOUR = { right: "#1f6feb", left: "#bf3989" } as const;
 const OUTSIDE = "#cf222e";
-const PAD = { left: 40, right: 8, top: 8, bottom: 32 };
+const PAD = { left: 44, right: 10, top: 8, bottom: 34 };
 
 export type PlotKind = "pulley" | "joint";
 
@@ -261,7 +261,7 @@ export class TorqueSpeedPlot {
   private frame(ctx: CanvasRenderingContext2D, xr: number, yr: number, plotW: number, plotH: number): void {
     const px = (v: number) => this.px(v);
     const py = (v: number) => this.py(v);
-    ctx.font = "12px system-ui, sans-serif";
+    ctx.font = "14px system-ui, sans-serif"; // values at 14 px, as everywhere on the screen
     ctx.strokeStyle = "#d5dbe3";
     ctx.lineWidth = 1;
     ctx.setLineDash([]);
