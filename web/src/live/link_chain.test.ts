@@ -48,7 +48,7 @@ describe("staleness", () => {
   const fresh = { nowMs: 10_000, ws: "open" as const, lastMessageMs: 9_900, lastTelemetryMs: 9_950, link: "connected" };
 
   it("is fresh while messages and telemetry arrive and the device is linked", () => {
-    expect(staleness(fresh)).toEqual({ stale: false, reason: "" });
+    expect(staleness(fresh)).toEqual({ stale: false, server: false, reason: "" });
   });
 
   it("goes stale 3 s after the last message, not before", () => {
@@ -62,6 +62,13 @@ describe("staleness", () => {
     expect(staleness({ ...fresh, lastTelemetryMs: 5_000 }).reason).toMatch(/No data from the device for over 3 s/);
     expect(staleness({ ...fresh, lastTelemetryMs: null }).stale).toBe(true);
     expect(staleness({ ...fresh, lastMessageMs: null }).stale).toBe(true);
+  });
+
+  it("says when the server itself is silent (its session state may no longer hold), not when only the device is", () => {
+    expect(staleness({ ...fresh, ws: "closed" }).server).toBe(true);
+    expect(staleness({ ...fresh, lastMessageMs: 10_000 - STALE_AFTER_MS - 1 }).server).toBe(true);
+    expect(staleness({ ...fresh, link: "lost" })).toMatchObject({ stale: true, server: false });
+    expect(staleness({ ...fresh, lastTelemetryMs: null })).toMatchObject({ stale: true, server: false });
   });
 });
 

@@ -94,22 +94,25 @@ export interface StaleInput {
 }
 
 export interface Staleness {
+  /** The live values (charts, gait figures, applied settings) are not live. */
   stale: boolean;
+  /** The server itself is silent: what it said last (the session's state too) may no longer hold. */
+  server: boolean;
   reason: string;
 }
 
 /** Whether the charts show stale data, and why (the first reason that applies). */
 export function staleness(input: StaleInput, afterMs: number = STALE_AFTER_MS): Staleness {
-  if (input.ws !== "open") return { stale: true, reason: "Not connected to the server" };
+  if (input.ws !== "open") return { stale: true, server: true, reason: "Not connected to the server" };
   if (input.lastMessageMs === null || input.nowMs - input.lastMessageMs > afterMs) {
-    return { stale: true, reason: `Nothing from the server for over ${afterMs / 1000} s` };
+    return { stale: true, server: true, reason: `Nothing from the server for over ${afterMs / 1000} s` };
   }
-  if (input.link !== "connected") return { stale: true, reason: "The device is not linked" };
-  if (input.lastTelemetryMs === null) return { stale: true, reason: "No data from the device yet" };
+  if (input.link !== "connected") return { stale: true, server: false, reason: "The device is not linked" };
+  if (input.lastTelemetryMs === null) return { stale: true, server: false, reason: "No data from the device yet" };
   if (input.nowMs - input.lastTelemetryMs > afterMs) {
-    return { stale: true, reason: `No data from the device for over ${afterMs / 1000} s` };
+    return { stale: true, server: false, reason: `No data from the device for over ${afterMs / 1000} s` };
   }
-  return { stale: false, reason: "" };
+  return { stale: false, server: false, reason: "" };
 }
 
 /** Reconnect backoff: 0.5 s doubling to 10 s; `random` in [0, 1) adds up to 20 % jitter. */

@@ -245,12 +245,15 @@ export function sessionPage(root: HTMLElement, params: Params): () => void {
     const server = serverLink(ws, serverLinkState);
     const device = deviceLink(server, nodes, statusAtMs === null ? null : now - statusAtMs);
     header.setLinks(ws, server, device);
-    // One decision on staleness for the whole screen: the charts, the gait figures, the state pill and
-    // the applied settings are marked together (`data-stale` on the screen).
+    // One decision on staleness for the whole screen: the charts, the gait figures and the applied
+    // settings are marked together (`data-stale` on the screen), and the state pill too when it is the
+    // server that went silent (`data-server-silent`).
     const stale = staleness({ nowMs: now, ws: wsState, lastMessageMs, lastTelemetryMs, link: serverLinkState });
     charts.setStale(stale.stale, stale.reason);
     const staleText = stale.stale ? "true" : "false";
     if (screen.dataset["stale"] !== staleText) screen.dataset["stale"] = staleText;
+    const silentText = stale.server ? "true" : "false";
+    if (screen.dataset["serverSilent"] !== silentText) screen.dataset["serverSilent"] = silentText;
     const values = latest?.values ?? null;
     const readout = gaitReadout({
       values,
