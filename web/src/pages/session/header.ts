@@ -280,6 +280,13 @@ export function stopControl(sessionId: number, onStopped: (session: Session) => 
       onStopped(session);
       return "answered";
     } catch (error) {
+      if (error instanceof ApiError && error.status === 503 && error.message.startsWith("STOP was")) {
+        // The server answered: it sent STOP to the device but could not record it. Say so, and keep sending.
+        window.clearTimeout(slow);
+        slowShown = false;
+        say(`${error.message} (attempt ${attempts})`, "bad");
+        return "retry";
+      }
       if (error instanceof ApiError && NO_ANSWER.has(error.status)) return "retry";
       say(`STOP REFUSED: ${(error as Error).message}. Use the device's own stop button.`, "bad");
       return "answered";
