@@ -1,1 +1,1 @@
-"""COWALK-Mobile 2 device bridge: CANopen telemetry to the server (see issue 4)."""
+"""COWALK-Mobile 2 device bridge: CANopen telemetry to the server, commands from it to the controller."""

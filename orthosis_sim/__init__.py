@@ -1,4 +1,4 @@
-"""The simulated COWALK-Mobile 2 on the CAN bus: CANopen nodes served from the simulator (issue 4).
+"""The simulated COWALK-Mobile 2 on the CAN bus: CANopen nodes served from the simulator.
 
 Public API:
 

@@ -1,1 +1,1 @@
-"""COWALK-Mobile 2 server: sessions, settings, recording and live fan-out (see issue 5)."""
+"""COWALK-Mobile 2 server: sessions, settings, recording and live fan-out."""
