@@ -31,6 +31,7 @@ from server.api.routes import (
 )
 from server.core.clock import Clock, utc_now
 from server.core.config import API_V1_PREFIX, Settings
+from server.core.disk_reserve import DiskReserve
 from server.core.heavy_work import HeavyWork
 from server.dashboard import mount_dashboard
 from server.db.database import open_database
@@ -101,7 +102,10 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
-        _app.state.recordings.recover_after_restart(_app.state.session_factory, clock)
+        _app.state.disk_reserve.ensure()
+        _app.state.recordings.recover_after_restart(
+            _app.state.session_factory, clock, reserve=_app.state.disk_reserve
+        )
         _app.state.device_links.start()
         yield
         # On a worker thread: this loop must keep serving the relays while Viser closes their sockets.
@@ -122,6 +126,7 @@ def create_app(
         lambda db, clock: OutboxCommandSink(db, clock, deadline_s)
     )
     app.state.hub = TelemetryHub()
+    app.state.disk_reserve = DiskReserve(settings.data_dir, settings.disk_reserve_bytes)
     app.state.stop_executor = ThreadPoolExecutor(max_workers=STOP_THREADS, thread_name_prefix="stop")
     app.state.login_throttle = accounts.new_login_throttle(login_policy(settings))
     app.state.heavy_work = HeavyWork(

@@ -51,6 +51,8 @@ class Settings(BaseSettings):
             uses the same value to give up on a silent server.
         command_deadline_s: a start, pause, resume or settings command not applied this long after it was
             accepted never is (STOP has no deadline), in s.
+        disk_reserve_bytes: space kept in the data folder (``server.core.disk_reserve``) and given up when
+            the disk is full, so that STOP and the alarm that says so can still be written; 0: none.
         heavy_workers: expensive requests (optimiser, report, MCAP export, 3D scenes) that run at once,
             on threads of their own (``server.core.heavy_work``).
         heavy_queue_depth: expensive requests that may wait for a worker; one more is answered 503.
@@ -84,6 +86,7 @@ class Settings(BaseSettings):
     link_keepalive_s: float = Field(default=1.0, gt=0, le=60)
     link_lost_timeout_s: float = Field(default=3.0, gt=0, le=600)
     command_deadline_s: float = Field(default=5.0, gt=0, le=60)
+    disk_reserve_bytes: int = Field(default=16 << 20, ge=0)
     heavy_workers: int = Field(default=2, ge=1, le=64)
     heavy_queue_depth: int = Field(default=8, ge=0, le=10_000)
     heavy_user_rate_per_min: float = Field(default=120.0, gt=0)

@@ -21,6 +21,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from cowalk.gait_report import GaitReport
 from server.core.clock import Clock, as_utc, utc_now
+from server.core.disk_reserve import DiskReserve, write_with_reserve
 from server.db.models import AlarmSeverity, SessionState, SettingChange, TherapySession, User
 from server.db.repositories import (
     DeviceRepository,
@@ -28,7 +29,7 @@ from server.db.repositories import (
     SettingChangeRepository,
     TherapySessionRepository,
 )
-from server.errors import ConflictError, NotFoundError
+from server.errors import ConflictError, NotFoundError, ServerError
 from server.live.hub import TelemetryHub
 from server.recording.recorder import (
     QUEUE_MAX_ITEMS,
@@ -40,7 +41,7 @@ from server.recording.recorder import (
 from server.recording.store import RecordingStore
 from server.reports.accumulator import StrideArrays
 from server.reports.subscriber import ReportSubscriber
-from server.services import alarms, sessions
+from server.services import alarms, restarts, sessions
 
 logger = logging.getLogger(__name__)
 
@@ -359,17 +360,38 @@ class RecordingService:
                 changes = setting_change_records(db, session_id)
         self.store.recover(session_id, setting_changes=changes, recovered_at=now)
 
-    def recover_after_restart(self, session_factory: sessionmaker[Session], clock: Clock) -> list[int]:
+    def recover_after_restart(
+        self, session_factory: sessionmaker[Session], clock: Clock, reserve: DiskReserve | None = None
+    ) -> list[int]:
         """Rewrites every recording without a footer and marks its session RECOVERED if it was active.
+
+        A recording that cannot be rewritten (the disk is full, the file unreadable) is left as it was, with
+        a critical alarm: the server starts all the same, so STOP and everything else are served. Every
+        session live across the restart gets the restart alarm (``restarts.alarm_live_sessions``).
 
         Returns:
             The ids of the sessions whose recording was recovered.
         """
-        recovered = []
+        recovered: list[int] = []
+        unrecoverable: list[int] = []
         for session_id in self.store.session_ids():
             if self.is_recording(session_id) or self.store.is_complete(session_id):
                 continue
-            self._recover(session_id, clock(), session_factory)
+            try:
+                self._recover(session_id, clock(), session_factory)
+            except (OSError, ServerError, ValueError) as error:
+                logger.error("session %s: recovering its recording failed: %r", session_id, error)
+                unrecoverable.append(session_id)
+                why = f"{type(error).__name__}: {error}"
+
+                def say(session_id: int = session_id, why: str = why) -> None:
+                    with session_factory() as db:
+                        session = TherapySessionRepository(db).get(session_id)
+                        device_id = session.device_id if session else None
+                        restarts.alarm_unrecoverable(db, clock, session_id, device_id, why)
+
+                write_with_reserve(reserve, say)
+                continue
             recovered.append(session_id)
             with session_factory() as db:
                 session = TherapySessionRepository(db).get(session_id)
@@ -381,4 +403,10 @@ class RecordingService:
                     sessions.recover(db, clock, session)
         if recovered:
             logger.warning("recovered %s recordings cut short: sessions %s", len(recovered), recovered)
+
+        def say_live() -> None:
+            with session_factory() as db:
+                restarts.alarm_live_sessions(db, clock, crashed=recovered, unrecoverable=unrecoverable)
+
+        write_with_reserve(reserve, say_live)
         return recovered

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -17,12 +19,23 @@ from sqlalchemy import select
 
 from cowalk.device import COLUMNS
 from server.core.config import Settings
-from server.db.models import AuditEntry, SessionState, TherapySession
+from server.db.models import Alarm, AlarmSeverity, AuditEntry, Role, SessionState, TherapySession
 from server.main import create_app
 from server.recording.channels import BLOCK_SAMPLES
 from server.recording.recorder import CHUNK_DATA_S, IDLE_FLUSH_S, SessionInfo, SessionRecorder
 from server.recording.recovery import has_footer, recover_recording
-from tests.server.server_helpers import FakeClock, TestClient, device_answers
+from server.services.restarts import SERVER_RESTART_ALARM_CODE
+from tests.server.server_helpers import (
+    PATIENT,
+    FakeClock,
+    TestClient,
+    device_answers,
+    make_user,
+    new_session,
+    register_device,
+    start_running,
+    token_headers,
+)
 from tests.server.test_server_recording_support import (
     REPO,
     assert_samples_match,
@@ -222,3 +235,97 @@ def test_a_recording_that_goes_quiet_is_readable_up_to_its_last_sample_within_tw
         kept = sum(body["n"] for _, body in topics.get("/joints", []))
     recorder.close()
     assert kept == 250
+
+
+def _restart_alarms(app: FastAPI, session_id: int) -> list[Alarm]:
+    with app.state.session_factory() as db:
+        rows = db.scalars(
+            select(Alarm).where(Alarm.session_id == session_id, Alarm.code == SERVER_RESTART_ALARM_CODE)
+        ).all()
+        db.expunge_all()
+        return list(rows)
+
+
+def test_a_crash_raises_a_critical_alarm_on_the_session_that_was_running(
+    app: FastAPI, settings: Settings, running_session_id: int
+) -> None:
+    recordings = settings.data_dir / "recordings"
+    app.state.recordings.stop(running_session_id)
+    truncated_recording(recordings / f"session-{running_session_id}.mcap", running_session_id)
+    restarted = create_app(settings, clock=FakeClock())
+    with TestClient(restarted):
+        pass
+    (alarm,) = _restart_alarms(restarted, running_session_id)
+    restarted.state.engine.dispose()
+    assert alarm.severity is AlarmSeverity.CRITICAL
+    assert "stopped unexpectedly" in alarm.text and "not recorded from now on" in alarm.text
+
+
+def test_a_graceful_restart_says_the_running_session_is_no_longer_recorded(
+    app: FastAPI, settings: Settings, running_session_id: int
+) -> None:
+    app.state.recordings.close_all()  # what the server's shutdown does: every file gets its footer
+    restarted = create_app(settings, clock=FakeClock())
+    with TestClient(restarted):
+        pass
+    (alarm,) = _restart_alarms(restarted, running_session_id)
+    with restarted.state.session_factory() as db:
+        state = db.get(TherapySession, running_session_id)
+        assert state is not None and state.state is SessionState.RUNNING  # the device decides, not a restart
+    restarted.state.engine.dispose()
+    assert alarm.severity is AlarmSeverity.WARNING
+    assert "restarted during this session" in alarm.text
+
+
+@pytest.fixture
+def full_disk(tmp_path: Path) -> Iterator[Path]:
+    """A 4 MiB tmpfs, mounted for the test and unmounted after it (root only)."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mount)], check=False)
+    if done.returncode != 0:
+        pytest.fail("mounting a tmpfs needs root (CI and the developers' machines run as root)")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=True)
+
+
+def test_the_server_starts_and_serves_stop_when_recovery_finds_the_disk_full(
+    tmp_path: Path, migrated_database: Path, full_disk: Path
+) -> None:
+    data_dir = full_disk / "data"
+    (data_dir / "recordings").mkdir(parents=True)
+    shutil.copyfile(migrated_database, data_dir / "cowalk.db")
+    settings = Settings(data_dir=data_dir, disk_reserve_bytes=512 << 10)
+    first = create_app(settings, clock=FakeClock())
+    with TestClient(first) as client:
+        make_user(first, first.state.clock, "admin", Role.ADMIN)
+        make_user(first, first.state.clock, "therapist", Role.THERAPIST)
+        admin, therapist = (
+            token_headers(first, first.state.clock, "admin"),
+            token_headers(first, first.state.clock, "therapist"),
+        )
+        device = register_device(client, admin)
+        patient = client.post("/api/v1/patients", json=PATIENT, headers=therapist).json()["id"]
+        session_id = new_session(client, therapist, patient, device.id)
+        start_running(client, therapist, first, session_id)
+        first.state.recordings.stop(session_id)
+    first.state.engine.dispose()
+    truncated_recording(data_dir / "recordings" / f"session-{session_id}.mcap", session_id)
+    assert (data_dir / ".disk-reserve").stat().st_size == 512 << 10  # the first start made the reserve
+    filler = full_disk / "filler"
+    with filler.open("wb") as out, contextlib.suppress(OSError):  # fill the disk to its last byte
+        while True:
+            out.write(b"\0" * 65536)
+    restarted = create_app(settings, clock=FakeClock())
+    with TestClient(restarted) as client:
+        alarms = client.get("/api/v1/alarms", params={"session_id": session_id}, headers=therapist).json()
+        stopped = client.post(f"/api/v1/sessions/{session_id}/stop", headers=therapist)
+    restarted.state.engine.dispose()
+    texts = [alarm["text"] for alarm in alarms["data"]]
+    # The reserve the first start made is what let the restart write these alarms.
+    assert any("could not be recovered at start-up" in text for text in texts), texts
+    assert any("stopped unexpectedly" in text for text in texts), texts
+    assert not (data_dir / ".disk-reserve").exists()
+    assert stopped.status_code in (200, 503), stopped.text  # answered: recorded, or sent and said so

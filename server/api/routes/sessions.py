@@ -22,6 +22,7 @@ from server.api.deps import (
 )
 from server.api.presenters import change_public, session_public
 from server.core.clock import Clock
+from server.core.disk_reserve import write_with_reserve
 from server.db.models import AlarmSeverity, SessionState, TherapySession, User
 from server.db.repositories import SettingChangeRepository, TherapySessionRepository
 from server.errors import NotRecordedError, ServerError
@@ -241,15 +242,14 @@ async def stop_session(request: Request, session_id: SessionId, user: StopUser) 
         state.stop_executor, _stop_target, factory, session_id
     )
     sent = holds_device and state.device_links.stop_now(device_id, session_id)
+
+    def record() -> tuple[SessionPublic, int]:
+        return _stop_and_record(factory, state.clock, state.command_sink_factory, user.id, session_id)
+
     try:
+        # On a full disk the reserve makes room for it (``server.core.disk_reserve``).
         public, device_id = await loop.run_in_executor(
-            state.stop_executor,
-            _stop_and_record,
-            factory,
-            state.clock,
-            state.command_sink_factory,
-            user.id,
-            session_id,
+            state.stop_executor, write_with_reserve, state.disk_reserve, record
         )
     except (SQLAlchemyError, OSError) as exc:
         logger.critical(
