@@ -32,6 +32,7 @@ from server.api.routes import (
 from server.core.clock import Clock, utc_now
 from server.core.config import API_V1_PREFIX, Settings
 from server.core.disk_reserve import DiskReserve
+from server.core.disk_watch import DiskWatch
 from server.core.heavy_work import HeavyWork
 from server.dashboard import mount_dashboard
 from server.db.database import open_database
@@ -103,6 +104,7 @@ def create_app(
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         _app.state.disk_reserve.ensure()
+        _app.state.disk_watch.start()
         _app.state.recordings.recover_after_restart(
             _app.state.session_factory, clock, reserve=_app.state.disk_reserve
         )
@@ -114,6 +116,7 @@ def create_app(
         _app.state.recordings.close_all()
         _app.state.device_links.close()
         _app.state.stop_executor.shutdown(wait=False)
+        _app.state.disk_watch.close()
         engine.dispose()
 
     app = FastAPI(title="COWALK-Mobile 2 server", version="0.1.0", lifespan=lifespan, docs_url="/docs")
@@ -157,6 +160,13 @@ def create_app(
         clock=clock,
     )
     app.state.device_links.on_setting_changes = app.state.recordings.record_setting_changes
+    app.state.disk_watch = DiskWatch(
+        settings.data_dir,
+        settings.disk_warning_free_bytes,
+        database.session_factory,
+        clock,
+        app.state.disk_reserve,
+    )
     # The last added runs first: CORS (so refusals carry its headers), then the body limit, then the
     # cross-site check.
     app.add_middleware(CrossSiteRequestGuard, allowed_origins=settings.allowed_origins)

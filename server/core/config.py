@@ -53,6 +53,9 @@ class Settings(BaseSettings):
             accepted never is (STOP has no deadline), in s.
         disk_reserve_bytes: space kept in the data folder (``server.core.disk_reserve``) and given up when
             the disk is full, so that STOP and the alarm that says so can still be written; 0: none.
+        disk_warning_free_bytes: below this much free space in the data folder the "disk nearly full"
+            warning alarm is raised (``server.core.disk_watch``); the default is about 20 hours of 1 kHz
+            recording.
         heavy_workers: expensive requests (optimiser, report, MCAP export, 3D scenes) that run at once,
             on threads of their own (``server.core.heavy_work``).
         heavy_queue_depth: expensive requests that may wait for a worker; one more is answered 503.
@@ -87,6 +90,7 @@ class Settings(BaseSettings):
     link_lost_timeout_s: float = Field(default=3.0, gt=0, le=600)
     command_deadline_s: float = Field(default=5.0, gt=0, le=60)
     disk_reserve_bytes: int = Field(default=16 << 20, ge=0)
+    disk_warning_free_bytes: int = Field(default=2 << 30, ge=0)
     heavy_workers: int = Field(default=2, ge=1, le=64)
     heavy_queue_depth: int = Field(default=8, ge=0, le=10_000)
     heavy_user_rate_per_min: float = Field(default=120.0, gt=0)

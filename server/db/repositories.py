@@ -215,7 +215,7 @@ class AlarmRepository(Repository[Alarm]):
 
     def uncleared(
         self,
-        device_id: int,
+        device_id: int | None,
         *,
         source: AlarmSource,
         code: int,
@@ -228,7 +228,7 @@ class AlarmRepository(Repository[Alarm]):
             select(Alarm)
             .where(
                 Alarm.source == source,
-                Alarm.device_id == device_id,
+                _equals(Alarm.device_id, device_id),
                 Alarm.code == code,
                 _equals(Alarm.node, node),
                 _equals(Alarm.bus, bus),

@@ -254,7 +254,7 @@ def raise_server_alarm(
     return alarm
 
 
-def clear_server_alarms(db: Session, clock: Clock, *, device_id: int, code: int) -> list[Alarm]:
+def clear_server_alarms(db: Session, clock: Clock, *, device_id: int | None, code: int) -> list[Alarm]:
     """Marks the server's uncleared alarms of this code about the device cleared (the condition is gone:
     e.g. its link is back), audits each clear and commits; returns them, oldest first."""
     cleared = list(AlarmRepository(db).uncleared(device_id, source=AlarmSource.SERVER, code=code))

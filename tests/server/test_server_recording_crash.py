@@ -19,6 +19,7 @@ from sqlalchemy import select
 
 from cowalk.device import COLUMNS
 from server.core.config import Settings
+from server.core.disk_watch import DISK_LOW_ALARM_CODE
 from server.db.models import Alarm, AlarmSeverity, AuditEntry, Role, SessionState, TherapySession
 from server.main import create_app
 from server.recording.channels import BLOCK_SAMPLES
@@ -329,3 +330,28 @@ def test_the_server_starts_and_serves_stop_when_recovery_finds_the_disk_full(
     assert any("stopped unexpectedly" in text for text in texts), texts
     assert not (data_dir / ".disk-reserve").exists()
     assert stopped.status_code in (200, 503), stopped.text  # answered: recorded, or sent and said so
+
+
+def test_a_nearly_full_disk_raises_a_warning_that_clears_when_space_returns(
+    migrated_database: Path, full_disk: Path
+) -> None:
+    data_dir = full_disk / "data"
+    data_dir.mkdir()
+    shutil.copyfile(migrated_database, data_dir / "cowalk.db")
+    settings = Settings(data_dir=data_dir, disk_reserve_bytes=0, disk_warning_free_bytes=2 << 20)
+    app = create_app(settings, clock=FakeClock())
+    watch = app.state.disk_watch
+    assert watch.check() is False  # 4 MiB minus the database: more than 2 MiB free
+    filler = full_disk / "filler"
+    filler.write_bytes(b"\0" * (3 << 20))
+    assert watch.check() is True
+    assert watch.check() is True  # still low: the condition is not raised twice
+    filler.unlink()
+    assert watch.check() is False
+    with app.state.session_factory() as db:
+        rows = db.scalars(select(Alarm).where(Alarm.code == DISK_LOW_ALARM_CODE)).all()
+        assert [(a.severity, a.count, a.cleared_at is not None) for a in rows] == [
+            (AlarmSeverity.WARNING, 1, True)
+        ]
+        assert "nearly full" in rows[0].text
+    app.state.engine.dispose()
