@@ -115,7 +115,6 @@ def create_app(
         await run_in_threadpool(_app.state.viewer3d.close)
         _app.state.recordings.close_all()
         _app.state.device_links.close()
-        _app.state.stop_executor.shutdown(wait=False)
         _app.state.disk_watch.close()
         engine.dispose()
 

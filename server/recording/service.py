@@ -17,6 +17,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
 from cowalk.gait_report import GaitReport
@@ -408,5 +409,8 @@ class RecordingService:
             with session_factory() as db:
                 restarts.alarm_live_sessions(db, clock, crashed=recovered, unrecoverable=unrecoverable)
 
-        write_with_reserve(reserve, say_live)
+        try:
+            write_with_reserve(reserve, say_live)
+        except SQLAlchemyError as error:  # the server must start (and serve STOP) whatever this meets
+            logger.critical("could not raise the restart alarms of the live sessions: %s", error)
         return recovered

@@ -100,6 +100,8 @@ export class SessionHeader {
   private sayTimer: number | undefined;
   /** The action buttons on offer now, as `testid:disabled` (the actions are redrawn only when it changes). */
   private actionsKey = "";
+  /** The last action waits for the device: focus its next action when the header offers it. */
+  private focusNextOffered = false;
   /** The session state shown now (null until the session is loaded). */
   private shownState: string | null = null;
   /** The state the message under the header describes: it is cleared once the session leaves that state. */
@@ -182,6 +184,14 @@ export class SessionHeader {
     const focused = document.activeElement instanceof HTMLElement && this.actions.contains(document.activeElement) ? document.activeElement.dataset["testid"] : undefined;
     this.actions.replaceChildren(...buttons);
     if (focused) buttons.find((b) => b.dataset["testid"] === focused && !b.disabled)?.focus();
+    else if (this.focusNextOffered && document.activeElement === this.message) {
+      // An action waited for the device (Start → "Starting…"): its next action gets the focus once offered.
+      const next = buttons.find((b) => !b.disabled);
+      if (next) {
+        next.focus();
+        this.focusNextOffered = false;
+      }
+    }
   }
 
   private async act(action: string, label: string, button: HTMLButtonElement): Promise<void> {
@@ -202,6 +212,7 @@ export class SessionHeader {
   private focusAfterAction(pressed: HTMLButtonElement): void {
     if (pressed.isConnected && !pressed.disabled) return pressed.focus();
     const next = this.actions.querySelector<HTMLButtonElement>("button:not(:disabled)");
+    this.focusNextOffered = next === null;
     if (next) next.focus();
     else this.message.focus();
   }
