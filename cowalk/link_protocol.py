@@ -91,8 +91,21 @@ class _Message(BaseModel):
     model_config = ConfigDict(extra="ignore", frozen=True)
 
 
+READBACK_RESOLUTION = 1e-3
+"""A read-back equals a request within the device's resolution: 1 per mille, 1 ms (objects 0x2000, 0x2001)."""
+
+
 class SettingsValues(_Message):
     """The three therapist settings in device units (what the controller takes and reads back)."""
+
+    def reached_by(self, applied: SettingsValues) -> bool:
+        """Whether ``applied`` (a read-back) equals these values within the device's resolution."""
+        pairs = (
+            (self.assistance_left, applied.assistance_left),
+            (self.assistance_right, applied.assistance_right),
+            (self.gait_period_s, applied.gait_period_s),
+        )
+        return all(abs(want - got) <= READBACK_RESOLUTION for want, got in pairs)
 
     assistance_left: float = Field(ge=ASSISTANCE_MIN, le=ASSISTANCE_MAX, description="Fraction 0-1.")
     assistance_right: float = Field(ge=ASSISTANCE_MIN, le=ASSISTANCE_MAX, description="Fraction 0-1.")

@@ -20,7 +20,6 @@ The runner's memory lives as long as the bridge's process, across any number of 
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections import OrderedDict
 from collections.abc import Callable
@@ -42,8 +41,6 @@ logger = logging.getLogger(__name__)
 
 READBACK_WAIT_S = 10.0
 """Longest wait for a setting the controller has not taken yet (two strides at the slowest period), in s."""
-SETTLED_TOLERANCE = 1e-3
-"""A read-back equals the request within the device's resolution: 1 per mille, 1 ms (0x2000, 0x2001)."""
 COMMAND_MEMORY = 1024
 """Outcomes remembered by command id (answers to re-sent commands)."""
 
@@ -67,12 +64,7 @@ def applied_values(applied: AppliedSettings) -> AppliedValues:
 
 def settled(requested: SettingsValues, applied: AppliedSettings) -> bool:
     """Whether the read-back equals the request within the device's resolution."""
-    pairs = (
-        (requested.assistance_left, applied.assistance_left),
-        (requested.assistance_right, applied.assistance_right),
-        (requested.gait_period_s, applied.gait_period_s),
-    )
-    return all(math.isclose(want, got, abs_tol=SETTLED_TOLERANCE) for want, got in pairs)
+    return requested.reached_by(applied_values(applied))
 
 
 class CommandRunner:

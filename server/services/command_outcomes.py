@@ -18,7 +18,14 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from cowalk.link_protocol import Ack, AppliedValues, CommandOutcome, DeviceActivity, DeviceState
+from cowalk.link_protocol import (
+    Ack,
+    AppliedValues,
+    CommandOutcome,
+    DeviceActivity,
+    DeviceState,
+    SettingsValues,
+)
 from server.core.clock import Clock
 from server.db.models import (
     AlarmSeverity,
@@ -39,8 +46,6 @@ from server.services.commands import ANSWER_GRACE_S, OutboxCommandSink, pending_
 logger = logging.getLogger(__name__)
 
 Event = dict[str, Any]
-READBACK_TOLERANCE = 1e-3
-"""A read-back equals a request within the device's resolution (1 per mille, 1 ms)."""
 UNREQUESTED_SETTINGS_ALARM_CODE = 0xFF22
 """Server alarm: the device runs settings, or walks, as nobody on the server asked."""
 STOP_NOT_CONFIRMED_ALARM_CODE = 0xFF21
@@ -97,12 +102,12 @@ def session_event(session: TherapySession, *, cause: str, text: str | None = Non
 
 
 def _matches(change: SettingChange, applied: AppliedValues) -> bool:
-    pairs = (
-        (change.requested_assistance_left, applied.assistance_left),
-        (change.requested_assistance_right, applied.assistance_right),
-        (change.requested_gait_period_s, applied.gait_period_s),
+    requested = SettingsValues(
+        assistance_left=change.requested_assistance_left,
+        assistance_right=change.requested_assistance_right,
+        gait_period_s=change.requested_gait_period_s,
     )
-    return all(math.isclose(want, got, abs_tol=READBACK_TOLERANCE) for want, got in pairs)
+    return requested.reached_by(applied)
 
 
 def _set_session_applied(session: TherapySession, applied: AppliedValues, now: datetime) -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import can
-import canopen
 import numpy as np
 import pytest
 
@@ -23,7 +22,9 @@ from device_bridge.decoder import N_SAMPLE_COLUMNS, SAMPLE_INDEX
 from device_bridge.device_report import HALT_GRACE_S, STABLE_S, DeviceStateTracker
 from device_bridge.link_commands import CommandRunner
 from device_bridge.settings import SettingsClient
-from tests.device_bridge.test_bridge_settings import Controller, controller_dictionary
+from tests.device_bridge.test_bridge_settings import Controller, channel, controller
+
+__all__ = ["channel", "controller"]  # the controller LocalNode fixtures of the settings tests
 
 SETTINGS = SettingsValues(assistance_left=0.4, assistance_right=0.6, gait_period_s=2.0)
 
@@ -34,25 +35,6 @@ class Clock:
 
     def __call__(self) -> float:
         return self.now_s
-
-
-@pytest.fixture
-def channel(request: pytest.FixtureRequest) -> str:
-    return f"runner-{request.node.name}-right"
-
-
-@pytest.fixture
-def controller(channel: str) -> Iterator[Controller]:
-    network = canopen.Network()
-    network.NOTIFIER_CYCLE = 0.05
-    network.connect(interface="virtual", channel=channel)
-    node = canopen.LocalNode(1, controller_dictionary())
-    network.add_node(node)
-    device = Controller(node, network)
-    node.add_write_callback(device.on_write)
-    node.add_read_callback(device.on_read)
-    yield device
-    network.disconnect()
 
 
 @pytest.fixture

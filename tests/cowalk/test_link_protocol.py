@@ -1,0 +1,100 @@
+"""The link's typed messages: both ends parse what the other writes, and refuse what is not a message."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cowalk.link_protocol import (
+    MAX_TEXT_FRAME_BYTES,
+    Ack,
+    AlarmReport,
+    AppliedValues,
+    Command,
+    CommandKind,
+    CommandOutcome,
+    DeviceActivity,
+    DeviceState,
+    LinkProtocolError,
+    SettingsValues,
+    encode_message,
+    json_schema,
+    parse_message,
+)
+
+SETTINGS = SettingsValues(assistance_left=0.4, assistance_right=0.6, gait_period_s=2.0)
+MESSAGES = [
+    Command(
+        id=3, kind=CommandKind.SETTINGS, session_id=1, settings=SETTINGS, change_id=7, age_s=0.2, ttl_s=4.8
+    ),
+    Command(id=4, kind=CommandKind.STOP, session_id=1, age_s=0.0),
+    Ack(id=3, outcome=CommandOutcome.APPLIED, applied=AppliedValues(**SETTINGS.model_dump(), walking=True)),
+    Ack(id=5, outcome=CommandOutcome.SUPERSEDED, error="not applied: STOP came first"),
+    DeviceState(activity=DeviceActivity.WALKING, session_id=1, applied_command_ids=[1, 3]),
+    AlarmReport(state="raised", code=0x8130, node=1, bus="right", severity="critical"),
+]
+
+
+@pytest.mark.parametrize("message", MESSAGES, ids=lambda m: f"{m.type}")
+def test_every_message_reads_back_as_it_was_written(message: object) -> None:
+    assert parse_message(encode_message(message)) == message  # type: ignore[arg-type]
+
+
+def test_a_stop_has_no_deadline_on_the_wire() -> None:
+    assert json.loads(encode_message(MESSAGES[1]))["ttl_s"] is None
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("not json", "expected a JSON text frame"),
+        ("[1, 2]", "expected a JSON object"),
+        ('{"type": "launch"}', "bad 'launch' message"),
+        ('{"type": "ack", "id": 0, "outcome": "applied"}', "id"),
+        ('{"type": "ack", "id": 1, "outcome": "maybe"}', "outcome"),
+        (
+            '{"type": "command", "id": 1, "kind": "settings", "session_id": 1, "age_s": 0,'
+            ' "settings": {"assistance_left": 1.5, "assistance_right": 0, "gait_period_s": 2}}',
+            "assistance_left",
+        ),
+        ('{"type": "device_state", "activity": "dancing"}', "activity"),
+    ],
+)
+def test_what_is_not_a_message_is_refused_with_the_reason(text: str, words: str) -> None:
+    with pytest.raises(LinkProtocolError, match=words):
+        parse_message(text)
+
+
+def test_a_frame_longer_than_the_limit_is_refused_unparsed() -> None:
+    with pytest.raises(LinkProtocolError, match="at most"):
+        parse_message(" " * (MAX_TEXT_FRAME_BYTES + 1))
+
+
+def test_a_read_back_within_the_devices_resolution_reaches_the_request_and_one_per_mille_more_does_not() -> (
+    None
+):
+    # 0x2000 holds per mille and 0x2001 ms: 0.4 and 0.4005 are the same setting, 0.402 is not.
+    assert SETTINGS.reached_by(
+        SettingsValues(assistance_left=0.4005, assistance_right=0.6, gait_period_s=2.0004)
+    )
+    assert not SETTINGS.reached_by(
+        SettingsValues(assistance_left=0.402, assistance_right=0.6, gait_period_s=2.0)
+    )
+
+
+def test_the_json_schema_names_every_message_kind() -> None:
+    schema = json.dumps(json_schema())
+    for kind in (
+        "hello",
+        "welcome",
+        "status",
+        "alarm",
+        "command",
+        "ack",
+        "device_state",
+        "ping",
+        "pong",
+        "error",
+    ):
+        assert f'"const": "{kind}"' in schema or f'"{kind}"' in schema
