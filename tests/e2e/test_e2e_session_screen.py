@@ -80,12 +80,12 @@ def _tap(page: Page, locator: Locator) -> None:
     """A finger's tap at the centre of the button, which must be what is drawn there (not STOP above it)."""
     locator.scroll_into_view_if_needed()
     x, y = _centre(locator)
-    on_top = locator.evaluate(
+    hit = locator.evaluate(
         "(el, [x, y]) => { const hit = document.elementFromPoint(x, y);"
-        " return hit === el || el.contains(hit); }",
+        " return hit === el || el.contains(hit) ? '' : (hit ? hit.outerHTML.slice(0, 160) : 'nothing'); }",
         [x, y],
     )
-    assert on_top, f"the centre of {locator} is covered by another element"
+    assert hit == "", f"the centre of {locator} is covered by {hit}"
     page.mouse.click(x, y)
 
 
