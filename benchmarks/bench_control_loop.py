@@ -156,9 +156,14 @@ def _round(
     assert _until(
         lambda: http.get(f"{API}/sessions/{session_id}", headers=therapist).json()["state"] == "RUNNING"
     )
+    changes_url = f"{API}/sessions/{session_id}/settings/changes"
+    # START's own settings settle first (the period waits for a heel strike): they are not what is timed.
+    assert _until(lambda: http.get(changes_url, headers=therapist).json()["data"][-1]["state"] == "APPLIED")
     screens = [Screen(base, session_id, therapist) for _ in range(2)]
     try:
         time.sleep(0.5)
+        for screen in screens:
+            screen.seen.clear()
         change = {"assistance_left_pct": 70.0, "assistance_right_pct": 100.0, "gait_speed_km_h": 1.5}
         sent = time.perf_counter()
         http.put(f"{API}/sessions/{session_id}/settings", json=change, headers=therapist)
