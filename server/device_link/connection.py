@@ -51,6 +51,8 @@ from server.services.command_outcomes import Event
 
 logger = logging.getLogger(__name__)
 
+REFUSED_ALARM_PERIOD_S = 1.0
+"""A refused message is stored as an alarm at most this often per link, in s (the condition counts)."""
 HELLO_TIMEOUT_S = 5.0
 """A connection that has not said hello by then is closed, in s."""
 COMMAND_POLL_S = 0.25
@@ -94,6 +96,7 @@ class DeviceLink:
         self._urgent_ids: set[int] = set()
         self._answered: set[int] = set()
         self._background: set[asyncio.Task[None]] = set()
+        self._refused_alarm_s = float("-inf")
         self._loop: asyncio.AbstractEventLoop | None = None
 
     @property
@@ -227,6 +230,7 @@ class DeviceLink:
             if self.counters.protocol_errors % _LOG_EVERY == 1:
                 logger.warning("device %s: refused message: %s", self.device.serial, error)
             await self._send(Error(error=str(error)[:500]))
+            await self._alarm_refused(str(error))
         except ServerError as error:
             logger.warning("device %s: %s", self.device.serial, error)
             await self._send(Error(error=str(error)[:500]))
@@ -234,6 +238,23 @@ class DeviceLink:
             self.counters.protocol_errors += 1
             logger.exception("device %s: handling a message failed: %.80s", self.device.serial, text)
             await self._send(Error(error="the server could not handle this message"))
+
+    async def _alarm_refused(self, why: str) -> None:
+        """A refused message (an impossible value, a broken bridge) is a condition on the dashboard.
+
+        Stored at most once every ``REFUSED_ALARM_PERIOD_S`` (the condition counts the rest): a bridge
+        sending garbage must not turn into a database write per frame.
+        """
+        now = time.monotonic()
+        if now - self._refused_alarm_s < REFUSED_ALARM_PERIOD_S:
+            return
+        self._refused_alarm_s = now
+        try:
+            await run_in_threadpool(
+                store.raise_refused_message, self.session_factory, self.clock, self.device, why
+            )
+        except Exception:
+            logger.exception("device %s: could not store the refused-message alarm", self.device.serial)
 
     async def _dispatch(self, message: BaseModel) -> None:
         if isinstance(message, Ping):

@@ -23,6 +23,8 @@ from server.services.commands import wire_command
 logger = logging.getLogger(__name__)
 
 SessionFactory = sessionmaker[Session]
+REFUSED_MESSAGE_ALARM_CODE = 0xFF23
+"""Server alarm: the bridge sent a message the server refused (an impossible value, a wrong shape)."""
 LINK_SILENT_ALARM_CODE = 0x8130
 """CiA 301 "life guard / heartbeat error": the server's alarm for a silent device link."""
 
@@ -155,3 +157,22 @@ def raise_link_silent(
             session_id=session_id,
         )
         return alarm.id, session_id
+
+
+def raise_refused_message(factory: SessionFactory, clock: Clock, device: DeviceRef, why: str) -> int:
+    """Raises (or counts) the "refused message" warning against the device's active session; its id."""
+    with factory() as db:
+        session = TherapySessionRepository(db).active_on_device(device.id)
+        alarm = alarms.raise_server_alarm(
+            db,
+            clock,
+            code=REFUSED_MESSAGE_ALARM_CODE,
+            text=(
+                f"Device {device.serial} sent a message the server refused ({why[:300]}). What the screen "
+                "shows of the device may be incomplete; check the bridge and the device."
+            ),
+            severity=AlarmSeverity.WARNING,
+            device_id=device.id,
+            session_id=session.id if session else None,
+        )
+        return alarm.id

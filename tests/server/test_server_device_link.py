@@ -623,3 +623,29 @@ def test_stop_reaches_the_device_when_nothing_can_be_written(
     # Writable again: the STOP pressed again is recorded and the session is STOPPED.
     again = client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers)
     assert (again.status_code, again.json()["state"]) == (200, "STOPPED")
+
+
+def test_an_impossible_read_back_is_refused_and_shown_as_one_counted_alarm(
+    client: TestClient,
+    device: DeviceHandle,
+    app: FastAPI,
+    therapist_headers: Headers,
+    running_session_id: int,
+) -> None:
+    client.post(f"{API}/sessions/{running_session_id}/pause", headers=therapist_headers)
+    impossible = {"assistance_left": 0.5, "assistance_right": 0.5, "gait_period_s": 0.1, "walking": False}
+    with _link(client, device) as ws:
+        _hello(ws)
+        _report(ws, session_id=running_session_id)
+        command = _receive(ws, "command")
+        for _ in range(3):  # a gait period of 0.1 s would read as 43 km/h on a 1.2 m stride
+            ws.send_json({"type": "ack", "id": command["id"], "outcome": "applied", "applied": impossible})
+            error = _receive(ws, "error")
+            assert "gait_period_s" in error["error"]
+        _round_trip(ws)
+    session = client.get(f"{API}/sessions/{running_session_id}", headers=therapist_headers).json()
+    assert (session["state"], session["pending_action"]) == ("RUNNING", "pause")  # nothing taken from it
+    refused = [a for a in _alarms(client, therapist_headers, device_id=device.id) if a["code"] == 0xFF23]
+    assert len(refused) == 1  # one condition, stored at most once a second
+    assert refused[0]["session_id"] == running_session_id
+    assert "refused" in refused[0]["text"] and "gait_period_s" in refused[0]["text"]
