@@ -11,9 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -23,7 +20,7 @@ import httpx
 import numpy as np
 from websockets.sync.client import connect
 
-from benchmarks.common import report
+from benchmarks.common import free_port, report, serve_in_subprocess
 from cowalk.wire import TelemetryBatch, encode_batch
 from device_bridge.decoder import SAMPLE_COLUMNS
 from server.core.config import Settings
@@ -38,27 +35,9 @@ LATENCY_S = 8.0
 BATCH_ROWS = 20
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
-    cores = sorted(os.sched_getaffinity(0) | set(range(os.cpu_count() or 1)))
-    server_core = {cores[-1]}
-    process = subprocess.Popen(
-        [sys.executable, "-m", "cowalk_cli", "serve", "--port", str(port), "--data-dir", str(data_dir)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    os.sched_setaffinity(process.pid, server_core)  # the server on its own core, the load on the other
-    return process
 
 
 def _setup(base: str, devices: int) -> tuple[dict[str, str], list[tuple[int, str, int]]]:
@@ -147,8 +126,8 @@ def run() -> None:
         with database.session_factory() as db:
             create_admin(db, "admin", PASSWORD)
         database.engine.dispose()
-        port = _free_port()
-        server = _server(data_dir, port)
+        port = free_port()
+        server = serve_in_subprocess(data_dir, port)
         base, base_ws = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}"
         try:
             therapist, devices = _setup(base, INGEST_DEVICES + 1)

@@ -11,17 +11,13 @@ from __future__ import annotations
 
 import asyncio
 import collections
-import os
-import socket
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import httpx
 
-from benchmarks.common import report
+from benchmarks.common import free_port, report, serve_in_subprocess
 from server.core.config import Settings
 from server.db.database import open_database
 from server.services.accounts import create_admin
@@ -34,23 +30,6 @@ IN_FLIGHT_S = 0.5
 """How long the load runs before STOP is sent."""
 TIMEOUT_S = 60.0
 AIM_S = 1.0
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
-    cores = sorted(os.sched_getaffinity(0) | set(range(os.cpu_count() or 1)))
-    process = subprocess.Popen(
-        [sys.executable, "-m", "cowalk_cli", "serve", "--port", str(port), "--data-dir", str(data_dir)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    os.sched_setaffinity(process.pid, {cores[-1]})
-    return process
 
 
 def _bearer(http: httpx.Client, username: str) -> dict[str, str]:
@@ -141,8 +120,8 @@ def run() -> None:
         with database.session_factory() as db:
             create_admin(db, "admin", PASSWORD)
         database.engine.dispose()
-        port = _free_port()
-        server = _server(data_dir, port)
+        port = free_port()
+        server = serve_in_subprocess(data_dir, port)
         base = f"http://127.0.0.1:{port}"
         try:
             with httpx.Client(base_url=base, timeout=TIMEOUT_S) as http:

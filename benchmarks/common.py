@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import os
+import socket
 import statistics
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 
 @dataclass(frozen=True)
@@ -39,3 +44,22 @@ def report(name: str, figure: str, aim: str, ratio: float) -> None:
     """One line of the benchmark table; ratio > 1 means better than the aim."""
     verdict = "meets aim" if ratio >= 1.0 else "misses aim"
     print(f"{name:<44} {figure:>18}   aim {aim:<14} x{ratio:6.2f}  {verdict}")
+
+
+def free_port() -> int:
+    """An unused TCP port on 127.0.0.1."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def serve_in_subprocess(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
+    """``cowalk serve`` on 127.0.0.1:``port``, pinned to the last core (the load runs on the other)."""
+    cores = sorted(os.sched_getaffinity(0) | set(range(os.cpu_count() or 1)))
+    process = subprocess.Popen(
+        [sys.executable, "-m", "cowalk_cli", "serve", "--port", str(port), "--data-dir", str(data_dir)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    os.sched_setaffinity(process.pid, {cores[-1]})
+    return process

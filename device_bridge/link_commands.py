@@ -96,10 +96,9 @@ class CommandRunner:
         """Whether a settings change still waits to read back as requested."""
         return bool(self._followups)
 
-    @property
-    def known_ids(self) -> frozenset[int]:
-        """Ids of the commands whose outcome is remembered."""
-        return frozenset(self._outcomes)
+    def knows(self, command_id: int) -> bool:
+        """Whether the outcome of this command is remembered (it came before)."""
+        return command_id in self._outcomes
 
     def applied_command_ids(self) -> list[int]:
         """Recently carried-out commands, oldest first (at most ``MAX_REPORTED_COMMANDS``)."""

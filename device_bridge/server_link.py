@@ -387,7 +387,7 @@ class ServerLink:
                 logger.warning("the server refused a message: %s", message.error)
 
     def _on_command(self, ws: ClientConnection, command: Command, received_s: float) -> None:
-        resent = command.id in self.commands.known_ids
+        resent = self.commands.knows(command.id)
         ack = self.commands.execute(command, received_s)
         if resent:
             self.stats.commands_resent += 1

@@ -89,12 +89,12 @@ class DeviceLink:
         self.generation = 0
         self._next_sequence: int | None = None
         self._in_flight: set[int] = set()
+        """Commands sent on this link: never sent on it again (a re-send waits for a new link)."""
         self._send_lock = asyncio.Lock()
         self._last_rx_s = time.monotonic()
         self._wake = asyncio.Event()
         self._reconciled = asyncio.Event()
         self._urgent_ids: set[int] = set()
-        self._answered: set[int] = set()
         self._background: set[asyncio.Task[None]] = set()
         self._refused_alarm_s = float("-inf")
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -294,7 +294,6 @@ class DeviceLink:
         self.hub.publish_event(self.device.id, event)
 
     async def _on_ack(self, ack: Ack) -> None:
-        self._answered.add(ack.id)  # never sent again on this link, whatever a racing outbox read says
         if ack.id in self._urgent_ids:
             self._urgent_ids.discard(ack.id)
             logger.info("device %s: urgent STOP %s answered %s", self.device.serial, ack.id, ack.outcome)
@@ -378,7 +377,7 @@ class DeviceLink:
                     self.session_factory,
                     self.clock,
                     self.device.id,
-                    frozenset(self._in_flight | self._answered),
+                    frozenset(self._in_flight),
                 )
             except Exception:  # a database hiccup must not end command delivery (STOP among it)
                 failures += 1
@@ -388,7 +387,6 @@ class DeviceLink:
             if commands is None:
                 await self._close(CLOSE_POLICY, "the device token was revoked")
                 return
-            commands = [c for c in commands if c.id not in self._answered]
             for command in commands:
                 self._in_flight.add(command.id)
                 await self._send(command)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from datetime import datetime, timedelta
 from typing import Any
 
@@ -554,8 +554,3 @@ def mark_sent(db: Session, clock: Clock, command_ids: Iterable[int]) -> None:
         if command.sent_at is None:
             command.sent_at = now
     db.commit()
-
-
-def unfinished(commands: Sequence[DeviceCommand]) -> list[int]:
-    """Ids of the commands still PENDING."""
-    return [c.id for c in commands if c.state is CommandState.PENDING]

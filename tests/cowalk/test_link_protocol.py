@@ -83,18 +83,7 @@ def test_a_read_back_within_the_devices_resolution_reaches_the_request_and_one_p
     )
 
 
-def test_the_json_schema_names_every_message_kind() -> None:
-    schema = json.dumps(json_schema())
-    for kind in (
-        "hello",
-        "welcome",
-        "status",
-        "alarm",
-        "command",
-        "ack",
-        "device_state",
-        "ping",
-        "pong",
-        "error",
-    ):
-        assert f'"const": "{kind}"' in schema or f'"{kind}"' in schema
+def test_the_json_schema_discriminates_every_message_kind_and_no_other() -> None:
+    mapping = json_schema()["discriminator"]["mapping"]
+    kinds = {"hello", "welcome", "status", "alarm", "command", "ack", "device_state", "ping", "pong", "error"}
+    assert set(mapping) == kinds

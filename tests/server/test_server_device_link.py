@@ -203,6 +203,16 @@ def _report(ws: WebSocketTestSession, activity: str = "walking", **fields: Any) 
     ws.send_json({"type": "device_state", "activity": activity, **fields})
 
 
+@contextmanager
+def _reconciled(client: TestClient, device: DeviceHandle, session_id: int) -> Iterator[WebSocketTestSession]:
+    """A link whose device said hello and reported walking for ``session_id``, and the server took it in."""
+    with _link(client, device) as ws:
+        _hello(ws)
+        _report(ws, session_id=session_id)
+        _round_trip(ws)
+        yield ws
+
+
 def _messages_until_pong(ws: WebSocketTestSession) -> list[dict[str, Any]]:
     """Every message the server sends before it answers a ping sent now."""
     ws.send_json({"type": "ping", "t": 7.0})
@@ -328,10 +338,7 @@ def test_stop_goes_out_on_the_link_at_once_and_again_from_the_outbox(
     therapist_headers: Headers,
     running_session_id: int,
 ) -> None:
-    with _link(client, device) as ws:
-        _hello(ws)
-        _report(ws, session_id=running_session_id)
-        _round_trip(ws)
+    with _reconciled(client, device, running_session_id) as ws:
         assert (
             client.post(f"{API}/sessions/{running_session_id}/stop", headers=therapist_headers).status_code
             == 200
@@ -599,10 +606,7 @@ def test_stop_reaches_the_device_when_nothing_can_be_written(
     therapist_headers: Headers,
     running_session_id: int,
 ) -> None:
-    with _link(client, device) as ws:
-        _hello(ws)
-        _report(ws, session_id=running_session_id)
-        _round_trip(ws)
+    with _reconciled(client, device, running_session_id) as ws:
         # From now on SQLite refuses every write (as on a full disk): reads still work.
         engine = app.state.engine
 

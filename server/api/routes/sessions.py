@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Query, Request
 from sqlalchemy.exc import SQLAlchemyError
@@ -38,6 +38,7 @@ from server.schemas.sessions import (
 )
 from server.services import alarms, sessions, setting_changes
 from server.services.command_outcomes import session_event
+from server.services.commands import DeviceCommandSink
 from server.services.patients import get_patient
 from server.services.sessions import SessionAction
 from server.services.setting_changes import SettingTargets
@@ -108,11 +109,21 @@ def read_session(session_id: SessionId, db: SessionDep, _user: CurrentUser) -> S
     return session_public(db, sessions.get_session(db, session_id))
 
 
-def _announce(request: Request, session: TherapySession, cause: str, user: User) -> None:
-    """Tells the session's device link a command waits, and every watching screen what happened."""
+def _request(
+    request: Request,
+    db: Session,
+    clock: Clock,
+    sink: DeviceCommandSink,
+    user: User,
+    session_id: int,
+    action: SessionAction,
+) -> TherapySession:
+    """Queues a start, pause or resume, then tells the device link a command waits and every screen why."""
+    session = sessions.transition(db, clock, sink, user, sessions.get_session(db, session_id), action)
     request.app.state.device_links.wake(session.device_id)
-    event = session_event(session, cause=cause) | {"by": user.username}
+    event = session_event(session, cause=f"{action.value}_requested") | {"by": user.username}
     request.app.state.hub.publish_event(session.device_id, event)
+    return session
 
 
 @router.post("/{session_id}/start")
@@ -128,10 +139,7 @@ def start_session(
 
     The recording starts now (samples before the first step are part of the session).
     """
-    session = sessions.transition(
-        db, clock, sink, user, sessions.get_session(db, session_id), SessionAction.START
-    )
-    _announce(request, session, "start_requested", user)
+    session = _request(request, db, clock, sink, user, session_id, SessionAction.START)
     recordings = request.app.state.recordings
     if not recordings.is_recording(session.id):
         try:
@@ -166,10 +174,7 @@ def pause_session(
     user: TherapistUser,
 ) -> SessionPublic:
     """Asks the device to pause (controller only): PAUSED once the device reports it."""
-    session = sessions.transition(
-        db, clock, sink, user, sessions.get_session(db, session_id), SessionAction.PAUSE
-    )
-    _announce(request, session, "pause_requested", user)
+    session = _request(request, db, clock, sink, user, session_id, SessionAction.PAUSE)
     return session_public(db, session)
 
 
@@ -187,10 +192,7 @@ def resume_session(
     A session whose recording is closed (recovered after a server restart: one file per session) or never
     started may go on, but unrecorded, and that is raised as an alarm.
     """
-    session = sessions.transition(
-        db, clock, sink, user, sessions.get_session(db, session_id), SessionAction.RESUME
-    )
-    _announce(request, session, "resume_requested", user)
+    session = _request(request, db, clock, sink, user, session_id, SessionAction.RESUME)
     if not request.app.state.recordings.is_recording(session_id):
         why = (
             "its recording was closed (by a server restart) or never started. "
@@ -213,14 +215,15 @@ def _stop_and_record(
     sink_factory: CommandSinkFactory,
     user_id: int,
     session_id: int,
-) -> tuple[SessionPublic, int]:
+) -> tuple[SessionPublic, int, dict[str, Any]]:
     with factory() as db:
         user = db.get(User, user_id)
         assert user is not None
         session = sessions.stop(
             db, clock, sink_factory(db, clock), user, sessions.get_session(db, session_id)
         )
-        return session_public(db, session), session.device_id
+        event = session_event(session, cause="stop") | {"by": user.username}
+        return session_public(db, session), session.device_id, event
 
 
 @router.post(
@@ -243,12 +246,12 @@ async def stop_session(request: Request, session_id: SessionId, user: StopUser) 
     )
     sent = holds_device and state.device_links.stop_now(device_id, session_id)
 
-    def record() -> tuple[SessionPublic, int]:
+    def record() -> tuple[SessionPublic, int, dict[str, Any]]:
         return _stop_and_record(factory, state.clock, state.command_sink_factory, user.id, session_id)
 
     try:
         # On a full disk the reserve makes room for it (``server.core.disk_reserve``).
-        public, device_id = await loop.run_in_executor(
+        public, device_id, event = await loop.run_in_executor(
             state.stop_executor, write_with_reserve, state.disk_reserve, record
         )
     except (SQLAlchemyError, OSError) as exc:
@@ -261,8 +264,7 @@ async def stop_session(request: Request, session_id: SessionId, user: StopUser) 
             "If the orthosis still walks, use its own stop button; STOP here is retried."
         ) from exc
     state.device_links.wake(device_id)
-    event = {"type": "session", "session_id": session_id, "state": public.state.value, "cause": "stop"}
-    state.hub.publish_event(device_id, event | {"by": user.username, "pending_action": None})
+    state.hub.publish_event(device_id, event)
     try:
         await run_in_threadpool(state.recordings.stop, session_id)
     except (ServerError, OSError):
